@@ -1,0 +1,199 @@
+"""The posture-generation principle (Sect. 3) and its collision avoidance (Sect. 4), planar.
+
+One call of :func:`posture_velocity` turns the arm's state, the obstacles and the end-effector's
+displacement this step into z, the joint velocity toward a collision-free posture (Eq. 14) that
+the pseudoinverse controller projects into the null space (Eq. 3).
+
+Symbols: for link i, O_i = H_{i+1} - H_i (Eq. 7), l_i = ‖L_i‖ its length, ẋ_{i+1} the motion of
+its distal joint H_{i+1} (ẋ_{n+1} = ẋ_e). The link is first translated by ẋ_{i+1}, then rotated
+about its distal end A = H_{i+1} + ẋ_{i+1} by Δθ̃_i (Eqs. 18–22).
+"""
+
+from __future__ import annotations
+
+import jax
+import jax.numpy as jnp
+
+from .geometry import signed_segment_polygon_distance
+from .kinematics import PlanarArm, absolute_angles, joint_positions, link_vectors
+from .params import ControllerParams
+
+
+def _cross(a: jax.Array, b: jax.Array) -> jax.Array:
+    return a[..., 0] * b[..., 1] - a[..., 1] * b[..., 0]
+
+
+def _rotate(v: jax.Array, angle: jax.Array) -> jax.Array:
+    c, s = jnp.cos(angle), jnp.sin(angle)
+    return jnp.stack([c * v[..., 0] - s * v[..., 1], s * v[..., 0] + c * v[..., 1]], axis=-1)
+
+
+def wrap_angle(angle: jax.Array) -> jax.Array:
+    """Angle wrapped to (-π, π], smooth away from ±π."""
+    return jnp.arctan2(jnp.sin(angle), jnp.cos(angle))
+
+
+def eq19_squared_distance(
+    theta_tilde: jax.Array, length: jax.Array, pivot: jax.Array, lever: jax.Array, k: jax.Array
+) -> jax.Array:
+    """d_ij²(θ̃_i) of Eq. (19): squared distance from the rotated closest point h to k.
+
+    Args:
+      theta_tilde: () absolute angle θ̃_i of the link [rad] (Eq. 11).
+      length: () link length ‖L_i‖.
+      pivot: (2,) distal end A = H_{i+1} + ẋ_{i+1}, about which the link turns.
+      lever: () ‖A - h_ij‖, distance from the pivot to the closest point h on the link.
+      k: (2,) closest point k_ij on the polygon, held fixed.
+    """
+    L = jnp.stack([length, jnp.zeros_like(length)])
+    h = pivot - (lever / length) * _rotate(L, theta_tilde)
+    return jnp.sum((h - k) ** 2)
+
+
+def eq18_scaled_gradient(
+    orientation: jax.Array, lever: jax.Array, normal: jax.Array
+) -> jax.Array:
+    """Eq. (18), derived by hand: (1 / (d_ij ‖L_i‖)) · d(d_ij²)/dθ̃_i.
+
+    With h = A - (s/l) R(θ̃)L, d(d²)/dθ̃ = 2 (h-k)·∂h/∂θ̃ = -2 (s/l) d (O × n̂), so the
+    normalised derivative is -2 (s/l) (Ô × n̂), in [-2, 2] and free of any division by d.
+
+    Args:
+      orientation: (2,) O_i, the link vector (proximal to distal joint).
+      lever: () s = ‖A - h_ij‖.
+      normal: (2,) unit escape direction n̂ = (h_ij - k_ij) / d_ij (the signed-distance
+        direction when penetrating, where Eq. 18 itself is undefined).
+    """
+    length_sq = jnp.sum(orientation**2)
+    return -2.0 * lever * _cross(orientation, normal) / length_sq
+
+
+def escape_angles(
+    pivot: jax.Array,
+    orientation: jax.Array,
+    vertices: jax.Array,
+    active: jax.Array,
+    radius: jax.Array,
+    safe_distance: jax.Array,
+    rotation_step: jax.Array,
+) -> tuple[jax.Array, jax.Array]:
+    """Δθ̃_ij of Eq. (20) for one link against every polygon, and the distances d_ij.
+
+    Args:
+      pivot: (2,) distal end A of the translated link.
+      orientation: (2,) O_i; the translated link is the segment [A - O_i, A].
+      vertices: (P, V, 2) polygons; active: (P,) bool, padding slots never act.
+      radius: () link radius, by which the polygons are grown (Sect. 4).
+      safe_distance: () d_s.  rotation_step: () Δω_i [rad].
+
+    Returns:
+      (P,) escape angles [rad] and (P,) signed distances d_ij (negative when penetrating).
+    """
+    proximal = pivot - orientation
+    dist, h, _, normal = jax.vmap(signed_segment_polygon_distance, in_axes=(None, None, 0))(
+        proximal, pivot, vertices
+    )
+    d = dist - radius
+    lever_sq = jnp.sum((pivot[None, :] - h) ** 2, axis=-1)
+    positive = lever_sq > 0
+    lever = jnp.where(positive, jnp.sqrt(jnp.where(positive, lever_sq, 1.0)), 0.0)  # double where
+    grad = jax.vmap(eq18_scaled_gradient, in_axes=(None, 0, 0))(orientation, lever, normal)
+    # Eq. (20); departs for d < 0 (penetration): the factor is held at its maximum, 1, instead
+    # of falling again, so a link inside an obstacle keeps escaping at the full rate.
+    closeness = 1.0 - (jnp.maximum(d, 0.0) / safe_distance) ** 2
+    near = (d < safe_distance) & active
+    return jnp.where(near, grad * closeness * rotation_step, 0.0), jnp.where(active, d, jnp.inf)
+
+
+def compromise(angles: jax.Array) -> jax.Array:
+    """Eq. (21): largest positive plus most negative escape angle, (P,) -> ()."""
+    return jnp.max(jnp.where(angles > 0, angles, 0.0)) + jnp.min(jnp.where(angles < 0, angles, 0.0))
+
+
+def _two_link_angles(
+    base: jax.Array, target: jax.Array, l1: jax.Array, l2: jax.Array, elbow: jax.Array
+) -> tuple[jax.Array, jax.Array]:
+    """Absolute angles (φ_1, φ_2) of the two base links reaching ``target`` (Sect. 3).
+
+    The paper's "only one solution": the base is fixed, so H_2 is where the circles of radius
+    l_1 about H_1 and l_2 about the new H_3 meet, on the current elbow branch (``elbow`` = ±1).
+    Out of reach, the distance is clamped so the links point at the target as far as they can.
+    """
+    D = target - base
+    r_sq = jnp.sum(D**2)
+    safe = r_sq > 0
+    r = jnp.sqrt(jnp.where(safe, r_sq, 1.0))  # double where: finite gradient at r = 0
+    direction = jnp.where(safe, jnp.arctan2(D[1], jnp.where(safe, D[0], 1.0)), 0.0)
+    cos_alpha = (l1**2 + r**2 - l2**2) / (2.0 * l1 * r)
+    # Clip away from ±1: acos has an infinite slope there (straight or folded base links).
+    cos_alpha = jnp.clip(cos_alpha, -1.0 + 1e-6, 1.0 - 1e-6)
+    phi1 = direction - elbow * jnp.arccos(cos_alpha)
+    elbow_point = base + l1 * jnp.stack([jnp.cos(phi1), jnp.sin(phi1)])
+    E = target - elbow_point
+    phi2 = jnp.arctan2(E[1], E[0])
+    return phi1, phi2
+
+
+def desired_rotations(
+    arm: PlanarArm,
+    theta: jax.Array,
+    vertices: jax.Array,
+    active: jax.Array,
+    end_effector_motion: jax.Array,
+    params: ControllerParams,
+) -> tuple[jax.Array, jax.Array]:
+    """Rotations δφ_i = φ_i^d - φ_i of every link toward the desired posture (Eqs. 4–13, 18–22).
+
+    Args:
+      arm: the arm. theta: (n,) relative joint angles [rad].
+      vertices: (P, V, 2) obstacle polygons now; active: (P,) bool.
+      end_effector_motion: (2,) ẋ_e, the end-effector displacement this step [length].
+      params: controller parameters (d_s, Δω).
+
+    Returns:
+      (n,) rotations δφ [rad], and (n,) the smallest d_ij of each translated link (inf for links 1, 2).
+    """
+    n = arm.num_links
+    H = joint_positions(arm, theta)
+    O = link_vectors(arm, theta)
+    rotation_step = jnp.broadcast_to(params.rotation_step, (n,))
+
+    def backward(motion, link):
+        # One link of the backward pass, i = n … 3 (Eqs. 4–6, 20–22).
+        distal, orientation, step = link
+        pivot = distal + motion  # H_{i+1} + ẋ_{i+1}
+        angles, d = escape_angles(
+            pivot, orientation, vertices, active, arm.radius, params.safe_distance, step
+        )
+        rotation = compromise(angles)  # Eq. (21)
+        desired = _rotate(orientation, rotation)  # Eq. (22)
+        motion = motion + (orientation - desired)  # Eqs. (4), (6): ẋ_i = ẋ_{i+1} + r_i
+        return motion, (rotation, jnp.min(d))
+
+    motion3, (rotations, closest) = jax.lax.scan(
+        backward, end_effector_motion, (H[3:], O[2:], rotation_step[2:]), reverse=True
+    )
+    # Links 1 and 2 close the chain so the base stays put (Sect. 3).
+    phi = absolute_angles(theta)
+    elbow = jnp.where(theta[1] >= 0, 1.0, -1.0)
+    phi1, phi2 = _two_link_angles(arm.base, H[2] + motion3, arm.lengths[0], arm.lengths[1], elbow)
+    base_rotations = wrap_angle(jnp.stack([phi1, phi2]) - phi[:2])
+    closest = jnp.concatenate([jnp.full((2,), jnp.inf, closest.dtype), closest])
+    return jnp.concatenate([base_rotations, rotations]), closest
+
+
+def posture_velocity(
+    arm: PlanarArm,
+    theta: jax.Array,
+    vertices: jax.Array,
+    active: jax.Array,
+    end_effector_motion: jax.Array,
+    params: ControllerParams,
+) -> jax.Array:
+    """z: (n,) joint velocity toward the collision-free posture, z = θ^d - θ (Eqs. 9–14) [rad/step].
+
+    θ^d_i = φ^d_i - φ^d_{i-1} (Eqs. 9–11), so z_i = δφ_i - δφ_{i-1}, wrapped to (-π, π].
+    """
+    rotations, _ = desired_rotations(arm, theta, vertices, active, end_effector_motion, params)
+    previous = jnp.concatenate([jnp.zeros((1,), rotations.dtype), rotations[:-1]])
+    return wrap_angle(rotations - previous)

@@ -1,0 +1,132 @@
+"""Episodes as one ``lax.scan``: the arm follows the path while obstacles move.
+
+At step k the controller sees the obstacles where they are at time k·dt and moves the arm from
+θ_k to θ_{k+1}; the metrics of step k+1 measure θ_{k+1} against the obstacles at (k+1)·dt.
+"""
+
+from __future__ import annotations
+
+from typing import NamedTuple
+
+import jax
+import jax.numpy as jnp
+
+from .control import posture_step
+from .geometry import signed_segment_polygon_distance
+from .kinematics import PlanarArm, end_effector, joint_positions
+from .params import ControllerParams
+from .scene import Scene
+
+
+def clearance(arm: PlanarArm, theta: jax.Array, vertices: jax.Array, active: jax.Array) -> jax.Array:
+    """() smallest signed distance between any link (a capsule of arm.radius) and any polygon.
+
+    Negative is penetration depth. Args: theta (n,) [rad]; vertices (P, V, 2); active (P,) bool.
+    """
+    H = joint_positions(arm, theta)
+    per_polygon = jax.vmap(signed_segment_polygon_distance, in_axes=(None, None, 0))
+    per_link = jax.vmap(per_polygon, in_axes=(0, 0, None))
+    d = per_link(H[:-1], H[1:], vertices)[0]  # (n, P)
+    return jnp.min(jnp.where(active[None, :], d, jnp.inf)) - arm.radius
+
+
+class Summary(NamedTuple):
+    """Episode metrics, reduced over steps 0 … T (all () arrays).
+
+    Attributes:
+      min_clearance: smallest clearance over the episode [length].
+      max_tracking_error: largest ‖x_e - target‖ [length].
+      first_contact_step: first step with clearance ≤ 0, or -1 when there is none.
+      max_joint_speed: largest |Δθ_i| / dt [rad/s].
+    """
+
+    min_clearance: jax.Array
+    max_tracking_error: jax.Array
+    first_contact_step: jax.Array
+    max_joint_speed: jax.Array
+
+
+class Trajectory(NamedTuple):
+    """Per-step record of an episode (T steps, T+1 states).
+
+    Attributes:
+      theta: (T+1, n) joint angles [rad].  joints: (T+1, n+1, 2) positions H_1 … H_{n+1}.
+      clearance: (T+1,) [length].  tracking_error: (T+1,) [length].
+      z_norm: (T,) ‖z‖ [rad/step].  joint_speed: (T,) max_i |Δθ_i| / dt [rad/s].
+    """
+
+    theta: jax.Array
+    joints: jax.Array
+    clearance: jax.Array
+    tracking_error: jax.Array
+    z_norm: jax.Array
+    joint_speed: jax.Array
+
+
+def _measure(scene: Scene, theta: jax.Array, k: jax.Array) -> tuple[jax.Array, jax.Array]:
+    vertices = scene.obstacles.at(k * scene.dt)
+    c = clearance(scene.arm, theta, vertices, scene.obstacles.active)
+    error_sq = jnp.sum((end_effector(scene.arm, theta) - scene.targets[k]) ** 2)
+    positive = error_sq > 0
+    e = jnp.where(positive, jnp.sqrt(jnp.where(positive, error_sq, 1.0)), 0.0)  # double where
+    return c, e
+
+
+def rollout(
+    scene: Scene,
+    params: ControllerParams,
+    method: str = "posture",
+    keep_trajectory: bool = True,
+) -> tuple[Summary, Trajectory | None]:
+    """Run one episode of ``scene.num_steps`` control steps.
+
+    Args:
+      scene: the arm, obstacles, targets (T+1, 2), initial angles and dt.
+      params: controller parameters (traced: new values reuse the compiled program).
+      method: static name of the null-space method (see ``control.METHODS``).
+      keep_trajectory: static; False keeps only the :class:`Summary`, so memory does not grow
+        with the number of steps.
+
+    Returns:
+      (summary, trajectory), trajectory None when ``keep_trajectory`` is False.
+    """
+    obstacles = scene.obstacles
+    c0, e0 = _measure(scene, scene.theta0, jnp.asarray(0))
+    first0 = jnp.where(c0 <= 0, 0, -1)
+    start = Summary(c0, e0, first0, jnp.zeros((), c0.dtype))
+
+    def step(carry, k):
+        theta, summary = carry
+        vertices = obstacles.at(k * scene.dt)
+        theta_next, info = posture_step(
+            scene.arm, vertices, obstacles.active, theta,
+            scene.targets[k], scene.targets[k + 1], params, method,
+        )  # fmt: skip
+        c, e = _measure(scene, theta_next, k + 1)
+        speed = jnp.max(jnp.abs(info.joint_step)) / scene.dt
+        first = jnp.where((summary.first_contact_step < 0) & (c <= 0), k + 1, summary.first_contact_step)
+        summary = Summary(
+            jnp.minimum(summary.min_clearance, c),
+            jnp.maximum(summary.max_tracking_error, e),
+            first,
+            jnp.maximum(summary.max_joint_speed, speed),
+        )
+        record = (theta_next, c, e, jnp.sqrt(jnp.sum(info.z**2)), speed) if keep_trajectory else None
+        return (theta_next, summary), record
+
+    steps = jnp.arange(scene.num_steps)
+    (_, summary), record = jax.lax.scan(step, (scene.theta0, start), steps)
+    if not keep_trajectory:
+        return summary, None
+    theta, c, e, z_norm, speed = record
+    theta = jnp.concatenate([scene.theta0[None, :], theta], axis=0)
+    joints = jax.vmap(joint_positions, in_axes=(None, 0))(scene.arm, theta)
+    trajectory = Trajectory(
+        theta=theta,
+        joints=joints,
+        clearance=jnp.concatenate([c0[None], c]),
+        tracking_error=jnp.concatenate([e0[None], e]),
+        z_norm=z_norm,
+        joint_speed=speed,
+    )
+    return summary, trajectory

@@ -68,17 +68,24 @@ def pseudoinverse(J: jax.Array, damping: jax.Array, singular_threshold: jax.Arra
 def resolve_rates(
     J: jax.Array, end_effector_motion: jax.Array, z: jax.Array, params: ControllerParams
 ) -> jax.Array:
-    """Δθ: (n,) joint step J⁺ẋ_e + k_z (I - J⁺J) z (Eq. 3), bounded to |Δθ_i| ≤ max_joint_step.
+    """Δθ: (n,) joint step J⁺ẋ_e + s · k_z (I - J⁺J) z (Eq. 3), with |Δθ_i| ≤ max_joint_step.
 
-    The bound scales the whole step (direction kept) rather than clipping joints one by one,
-    which would leak null-space motion into the end-effector.
+    The paper has s = 1. Here s ∈ [0, 1] is the largest null-space share that keeps every joint
+    within the bound (task priority: tracking first); if tracking alone exceeds it, the tracking
+    part is scaled down as a whole, keeping its direction.
     """
     J_pinv = pseudoinverse(J, params.damping, params.singular_threshold)
+    bound = params.max_joint_step
+    track = J_pinv @ end_effector_motion
+    largest = jnp.max(jnp.abs(track))
+    track = track * jnp.minimum(1.0, bound / jnp.where(largest > 0, largest, 1.0))
     z = params.null_space_gain * z
-    step = J_pinv @ end_effector_motion + z - J_pinv @ (J @ z)
-    largest = jnp.max(jnp.abs(step))
-    scale = jnp.minimum(1.0, params.max_joint_step / jnp.where(largest > 0, largest, 1.0))
-    return scale * step
+    null = z - J_pinv @ (J @ z)
+    # Per joint, |track_i + s null_i| ≤ bound holds for s ≤ (bound - sign(null_i) track_i) / |null_i|.
+    moving = jnp.abs(null) > 0
+    room = (bound - jnp.sign(null) * track) / jnp.where(moving, jnp.abs(null), 1.0)
+    share = jnp.clip(jnp.min(jnp.where(moving, room, 1.0)), 0.0, 1.0)
+    return track + share * null
 
 
 class StepInfo(NamedTuple):

@@ -1,0 +1,124 @@
+"""Posture generation: the hand-derived Eq. 18 against autodiff, and the step's invariants."""
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+
+import jaxposture as jp
+from jaxposture import posture
+
+SQUARE = jnp.array([[0.0, 0.0], [1.0, 0.0], [1.0, 1.0], [0.0, 1.0]])
+
+
+def test_eq18_by_hand_matches_grad_of_eq19():
+    rng = np.random.default_rng(0)
+    for _ in range(200):
+        length = rng.uniform(0.5, 3.0)
+        angle = rng.uniform(-np.pi, np.pi)
+        pivot = rng.normal(size=2)
+        lever = rng.uniform(0.0, length)
+        k = rng.normal(size=2) * 3
+        O = length * np.array([np.cos(angle), np.sin(angle)])
+        h = pivot - lever / length * O
+        d = np.linalg.norm(h - k)
+        grad = jax.grad(posture.eq19_squared_distance)(jnp.asarray(angle), length, pivot, lever, k)
+        by_hand = posture.eq18_scaled_gradient(jnp.asarray(O), lever, jnp.asarray((h - k) / d))
+        np.testing.assert_allclose(by_hand, grad / (d * length), rtol=1e-9, atol=1e-12)
+
+
+def test_eq18_matches_derivative_of_the_true_distance():
+    """Envelope theorem: turning the link about its distal end changes d² as Eq. 18 says."""
+    rng = np.random.default_rng(1)
+    checked = 0
+    while checked < 100:
+        pivot = jnp.asarray(rng.uniform(-1, 3, 2))
+        length, angle = rng.uniform(0.5, 2.0), rng.uniform(-np.pi, np.pi)
+
+        def d_sq(a):
+            O = length * jnp.stack([jnp.cos(a), jnp.sin(a)])
+            return jp.segment_polygon_distance(pivot - O, pivot, SQUARE)[0] ** 2
+
+        d, h, k = jp.segment_polygon_distance(pivot - length * jnp.array([np.cos(angle), np.sin(angle)]), pivot, SQUARE)
+        if d < 0.05:
+            continue
+        O = length * jnp.array([np.cos(angle), np.sin(angle)])
+        lever = jnp.linalg.norm(pivot - h)
+        by_hand = posture.eq18_scaled_gradient(O, lever, (h - k) / d) * d * length
+        np.testing.assert_allclose(by_hand, jax.grad(d_sq)(jnp.asarray(angle)), rtol=1e-6, atol=1e-9)
+        checked += 1
+
+
+def test_escape_turns_the_link_away_and_is_zero_beyond_ds():
+    pivot = jnp.array([3.0, 1.5])
+    orientation = jnp.array([1.6, 0.6])  # link from (1.4, 0.9) up to (3, 1.5), right of the square
+    vertices = SQUARE[None]
+    active = jnp.array([True])
+    angles, d = posture.escape_angles(pivot, orientation, vertices, active, 0.0, 0.7, jnp.radians(10.0))
+    np.testing.assert_allclose(d, 0.4, atol=1e-12)
+    # Turning by the escape angle about the pivot increases the distance.
+    new = posture._rotate(orientation, angles[0])
+    assert angles[0] > 0
+    assert jp.segment_polygon_distance(pivot - new, pivot, SQUARE)[0] > 0.4 + 0.01
+    far, _ = posture.escape_angles(pivot, orientation, vertices, active, 0.0, 0.3, jnp.radians(10.0))
+    assert far[0] == 0.0
+    inactive, d_inactive = posture.escape_angles(pivot, orientation, vertices, jnp.array([False]), 0.0, 0.7, 0.17)
+    assert inactive[0] == 0.0 and jnp.isinf(d_inactive[0])
+
+
+def test_compromise_is_eq21():
+    np.testing.assert_allclose(posture.compromise(jnp.array([0.1, 0.3, -0.2, -0.05, 0.0])), 0.3 - 0.2)
+    np.testing.assert_allclose(posture.compromise(jnp.array([0.1, 0.2])), 0.2)
+    np.testing.assert_allclose(posture.compromise(jnp.zeros(3)), 0.0)
+
+
+def _scene_arm():
+    arm = jp.PlanarArm(lengths=jnp.array([2.0, 1.8, 1.6, 1.4, 1.2]), base=jnp.zeros(2), radius=jnp.asarray(0.0))
+    theta = jnp.radians(jnp.array([60.0, -30.0, -20.0, -10.0, 0.0]))
+    return arm, theta
+
+
+def test_without_obstacles_distal_links_keep_their_orientation_and_the_base_stays():
+    arm, theta = _scene_arm()
+    obstacles = jp.no_obstacles(jnp.float64)
+    motion = jnp.array([-0.02, 0.01])
+    rotations, _ = jp.desired_rotations(arm, theta, obstacles.vertices, obstacles.active, motion, jp.controller_params(jnp.float64))
+    np.testing.assert_allclose(rotations[2:], 0.0)
+    # θ + z puts the end-effector (to first order) at x_e + ẋ_e, with the base where it was.
+    z = jp.posture_velocity(arm, theta, obstacles.vertices, obstacles.active, motion, jp.controller_params(jnp.float64))
+    moved = jp.end_effector(arm, theta + z) - jp.end_effector(arm, theta)
+    np.testing.assert_allclose(moved, motion, atol=1e-3)
+
+
+def test_padded_obstacles_never_act():
+    arm, theta = _scene_arm()
+    H = jp.joint_positions(arm, theta)
+    near = (H[3] + H[4]) / 2 + jnp.array([0.0, 0.2])  # a polygon right on link 4
+    poly = near[None, :] + 0.1 * jnp.array([[0.0, 0.0], [1.0, 0.0], [1.0, 1.0], [0.0, 1.0]])
+    params = jp.controller_params(jnp.float64)
+    motion = jnp.array([0.01, 0.0])
+    z_active = jp.posture_velocity(arm, theta, poly[None], jnp.array([True]), motion, params)
+    z_padded = jp.posture_velocity(arm, theta, poly[None], jnp.array([False]), motion, params)
+    z_none = jp.posture_velocity(arm, theta, jp.no_obstacles(jnp.float64).vertices, jnp.array([False]), motion, params)
+    assert not np.allclose(z_active, z_none)
+    np.testing.assert_allclose(z_padded, z_none, atol=1e-15)
+
+
+def test_gradients_are_finite_at_contact_at_ds_and_straight():
+    arm, theta = _scene_arm()
+    H = jp.joint_positions(arm, theta)
+    params = jp.controller_params(jnp.float64)
+    motion = jnp.zeros(2)
+    mid = (H[3] + H[4]) / 2
+    for offset in (0.0, 0.7, -0.05):  # touching, exactly at d_s, penetrating
+        corner = mid + jnp.array([0.0, offset])
+        poly = corner[None, :] + jnp.array([[-0.3, 0.0], [0.3, 0.0], [0.3, 0.5], [-0.3, 0.5]])
+
+        def loss(th, p):
+            return jnp.sum(jp.posture_velocity(arm, th, poly[None], jnp.array([True]), motion, p) ** 2)
+
+        g_theta, g_params = jax.grad(loss, argnums=(0, 1))(theta, params)
+        assert np.all(np.isfinite(g_theta)), offset
+        assert all(np.all(np.isfinite(x)) for x in jax.tree.leaves(g_params)), offset
+    straight = jnp.zeros(5)
+    g = jax.grad(lambda th: jnp.sum(jp.posture_velocity(arm, th, poly[None], jnp.array([True]), motion, params) ** 2))(straight)
+    assert np.all(np.isfinite(g))

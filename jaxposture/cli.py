@@ -41,6 +41,61 @@ def _cmd_run(args: argparse.Namespace) -> int:
     return 0
 
 
+def _cmd_sweep(args: argparse.Namespace) -> int:
+    import json
+
+    import numpy as np
+
+    from . import runner, sweep
+
+    scenario = config.load(args.config)
+    axes = {
+        "safe_distance": sweep.parse_range(args.safe_distance, "safe_distance"),
+        "rotation_step_deg": sweep.parse_range(args.rotation_step, "rotation_step"),
+    }
+    for item in args.param:
+        name, _, text = item.partition("=")
+        if name not in sweep.SWEEPABLE:
+            raise config.ConfigError(f"--param {item}: cannot sweep {name!r} (valid: {', '.join(sweep.SWEEPABLE)})")
+        axes[name] = sweep.parse_range(text, name)
+    out = Path(args.out) if args.out else Path("runs") / f"{scenario.name or 'scenario'}_sweep"
+    cells = int(np.prod([len(v) for v in axes.values()]))
+    _progress(f"sweeping {cells} cells of {scenario.name} ({scenario.steps} steps each)")
+    result = sweep.run_sweep(scenario, axes, chunk_size=args.chunk, progress=lambda d, t: _progress(f"{d}/{t} cells"))
+
+    def write(folder: Path) -> None:
+        arrays = {f"axis_{k}": v for k, v in result["axes"].items()}
+        arrays.update({k: v for k, v in result.items() if k != "axes"})
+        np.savez_compressed(folder / "sweep.npz", **arrays)
+        summary = {
+            "scenario": scenario.name,
+            "method": scenario.controller["method"],
+            "steps": scenario.steps,
+            "axes": {k: v.tolist() for k, v in result["axes"].items()},
+            "cells": {k: result[k].tolist() for k in ("collision_free", "min_clearance", "max_tracking_error", "tracking_ok")},
+        }
+        (folder / "sweep.json").write_text(json.dumps(summary) + "\n")
+        if not args.no_figures and len(axes) == 2:
+            from . import plotting
+
+            plotting.plot_heatmaps(
+                folder / "heatmaps.png", result["axes"]["rotation_step_deg"], result["axes"]["safe_distance"],
+                {
+                    "collision-free": result["collision_free"],
+                    "min clearance [length]": result["min_clearance"],
+                    "max tracking error [length]": result["max_tracking_error"],
+                },
+                x_label="Δω [deg]", y_label="d_s [length]",
+                title=f"{scenario.name}: where the {scenario.controller['method']} controller stays safe",
+            )
+
+    runner.write_atomically(out, write)
+    ok = int(np.sum(result["collision_free"] & result["tracking_ok"]))
+    print(f"{scenario.name}: {ok}/{cells} cells collision-free with tracking error ≤ 1e-3 of the arm's length")
+    print(f"  wrote {out}/")
+    return 0
+
+
 def build_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(prog="jaxposture", description=__doc__)
     sub = parser.add_subparsers(dest="command", required=True)
@@ -52,6 +107,17 @@ def build_parser() -> argparse.ArgumentParser:
     run.add_argument("--rotation-step", type=float, metavar="DEG", help="Δω in degrees")
     run.add_argument("--no-figures", action="store_true", help="write only trajectory.npz and metrics.json")
     run.set_defaults(func=_cmd_run)
+
+    sw = sub.add_parser("sweep", help="a d_s × Δω grid (and more) over one scenario, batched")
+    sw.add_argument("config", help="scenario TOML")
+    sw.add_argument("--safe-distance", required=True, metavar="START:STOP:NUM", help="d_s values")
+    sw.add_argument("--rotation-step", required=True, metavar="START:STOP:NUM", help="Δω values [deg]")
+    sw.add_argument("--param", action="append", default=[], metavar="NAME=START:STOP:NUM",
+                    help="sweep a further controller key too (repeatable), e.g. null_space_gain=0.5:1:3")
+    sw.add_argument("--chunk", type=int, help="cells per compiled call (default: all)")
+    sw.add_argument("--out", help="output folder (default: runs/<scenario name>_sweep)")
+    sw.add_argument("--no-figures", action="store_true", help="write only sweep.npz and sweep.json")
+    sw.set_defaults(func=_cmd_sweep)
     return parser
 
 

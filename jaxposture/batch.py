@@ -1,0 +1,189 @@
+"""Many episodes as one compiled program: vmap over a batch axis, chunked, sharded over devices.
+
+A batch is described the way ``jax.vmap`` describes one: ``scene_axes`` and ``params_axes`` are
+prefixes of the scene and parameter pytrees holding 0 (this leaf has a leading batch axis) or
+None (shared by the whole batch). So a d_s × Δω grid batches only the parameters, a set of random
+starts only ``theta0``, and a scene suite whole scenes of equal padded shape.
+
+Chunks of the batch run one after another through the same compiled program (the last chunk is
+padded), so a grid larger than memory streams through it. When several devices are visible the
+batch axis of each chunk is laid out over a 1-D :class:`jax.sharding.Mesh` with a
+:class:`~jax.sharding.NamedSharding` and XLA partitions the program; across hosts, call
+:func:`initialize_distributed` first (``jax.distributed``).
+"""
+
+from __future__ import annotations
+
+import functools
+import itertools
+import math
+from typing import Any, Callable
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+from jax.sharding import Mesh, NamedSharding, PartitionSpec
+
+from .params import ControllerParams
+from .rollout import Summary, Trajectory, rollout
+from .scene import Scene
+
+BATCH_AXIS = "batch"
+
+
+def _is_none(x: Any) -> bool:
+    return x is None
+
+
+def _full_axes(axes: Any, tree: Any) -> Any:
+    """``axes`` broadcast from a prefix to every leaf of ``tree``."""
+    return jax.tree.broadcast(axes, tree, is_leaf=_is_none)
+
+
+def batch_size(tree: Any, axes: Any) -> int | None:
+    """The common leading size of the leaves marked 0 in ``axes``; None when nothing is batched."""
+    sizes = {
+        np.shape(x)[0]
+        for ax, x in zip(jax.tree.leaves(_full_axes(axes, tree), is_leaf=_is_none), jax.tree.leaves(tree))
+        if ax is not None
+    }
+    if len(sizes) > 1:
+        raise ValueError(f"batched leaves disagree on the batch size: {sorted(sizes)}")
+    return sizes.pop() if sizes else None
+
+
+def grid(params: ControllerParams, **values: Any) -> ControllerParams:
+    """The Cartesian product of parameter values as one batched :class:`ControllerParams`.
+
+    ``grid(p, safe_distance=[0.3, 0.7], rotation_step=[0.1, 0.2, 0.3])`` has batch size 6, with
+    the last name varying fastest; every field gets a leading batch axis (scalars are cheap).
+    """
+    names = list(values)
+    combos = list(itertools.product(*[np.asarray(values[k]).tolist() for k in names]))
+    out = {}
+    for field, leaf in params.__dict__.items():
+        leaf = jnp.asarray(leaf)
+        if field in values:
+            column = jnp.asarray([c[names.index(field)] for c in combos], leaf.dtype)
+            out[field] = jnp.broadcast_to(column.reshape((-1,) + (1,) * leaf.ndim), (len(combos),) + leaf.shape)
+        else:
+            out[field] = jnp.broadcast_to(leaf, (len(combos),) + leaf.shape)
+    return ControllerParams(**out)
+
+
+def stack(trees: list) -> Any:
+    """Stack pytrees of equal structure and shapes along a new leading batch axis."""
+    return jax.tree.map(lambda *xs: jnp.stack(xs), *trees)
+
+
+def device_mesh(devices: list | None = None) -> Mesh:
+    """A 1-D mesh named "batch" over ``devices`` (default: every device of every process)."""
+    devices = jax.devices() if devices is None else devices
+    return Mesh(np.asarray(devices), (BATCH_AXIS,))
+
+
+def initialize_distributed(**kwargs: Any) -> None:
+    """Join a multi-host run: :func:`jax.distributed.initialize` (arguments passed through).
+
+    Afterwards :func:`device_mesh` spans the devices of all processes; every process calls
+    :func:`batch_rollout` with the same batch, and each computes its devices' share.
+    """
+    jax.distributed.initialize(**kwargs)
+
+
+@functools.lru_cache(maxsize=64)
+def _compiled(method: str, keep_trajectory: bool, scene_axes: Any, params_axes: Any) -> Callable:
+    def one(scene, params):
+        return rollout(scene, params, method=method, keep_trajectory=keep_trajectory)
+
+    return jax.jit(jax.vmap(one, in_axes=(scene_axes, params_axes)))
+
+
+def _hashable_axes(axes: Any) -> Any:
+    try:
+        hash(axes)
+        return axes
+    except TypeError:  # e.g. a dict prefix: freeze it through its treedef and leaves
+        raise TypeError("scene_axes / params_axes must be hashable (use None, 0, or the pytree classes)") from None
+
+
+def _take(tree: Any, axes: Any, start: int, size: int, total: int) -> Any:
+    """Rows start … start+size of the batched leaves, padded by repeating the last row."""
+    index = np.minimum(np.arange(start, start + size), total - 1)
+    return jax.tree.map(
+        lambda ax, x: x if ax is None else jnp.asarray(x)[index],
+        _full_axes(axes, tree), tree, is_leaf=_is_none,
+    )
+
+
+def _place(tree: Any, axes: Any, mesh: Mesh | None) -> Any:
+    """Batched leaves laid out over the mesh's batch axis; shared leaves replicated."""
+    if mesh is None or mesh.size == 1:
+        return tree
+
+    def put(ax, x):
+        x = np.asarray(x)
+        spec = PartitionSpec() if ax is None else PartitionSpec(BATCH_AXIS)
+        sharding = NamedSharding(mesh, spec)
+        return jax.make_array_from_callback(x.shape, sharding, lambda index: x[index])
+
+    return jax.tree.map(put, _full_axes(axes, tree), tree, is_leaf=_is_none)
+
+
+def _gather(tree: Any) -> Any:
+    if jax.process_count() > 1:
+        from jax.experimental import multihost_utils
+
+        return jax.tree.map(np.asarray, multihost_utils.process_allgather(tree, tiled=True))
+    return jax.tree.map(np.asarray, tree)
+
+
+def batch_rollout(
+    scene: Scene,
+    params: ControllerParams,
+    *,
+    scene_axes: Any = None,
+    params_axes: Any = 0,
+    method: str = "posture",
+    keep_trajectory: bool = False,
+    chunk_size: int | None = None,
+    mesh: Mesh | None = None,
+    progress: Callable[[int, int], None] | None = None,
+) -> tuple[Summary, Trajectory | None]:
+    """Roll out a batch of episodes; results as NumPy arrays with a leading batch axis B.
+
+    Args:
+      scene, params: pytrees; leaves marked 0 in ``scene_axes`` / ``params_axes`` carry a
+        leading batch axis of a common size B.
+      method: null-space method (static).  keep_trajectory: also return per-step records
+        (memory B × T); the default keeps only the :class:`Summary` per episode.
+      chunk_size: episodes per compiled call (default: all of B); rounded up to a multiple of
+        the device count.  mesh: devices to shard each chunk over (default: all devices).
+      progress: called as ``progress(done, total)`` after each chunk.
+    """
+    total = batch_size(scene, scene_axes)
+    p_total = batch_size(params, params_axes)
+    if total is None and p_total is None:
+        raise ValueError("nothing is batched: mark a leading batch axis with scene_axes or params_axes")
+    if total is not None and p_total is not None and total != p_total:
+        raise ValueError(f"scene batch {total} and params batch {p_total} differ")
+    total = total if total is not None else p_total
+    mesh = device_mesh() if mesh is None else mesh
+    devices = mesh.size
+    chunk = total if chunk_size is None else min(chunk_size, total)
+    chunk = math.ceil(chunk / devices) * devices
+    fn = _compiled(method, keep_trajectory, _hashable_axes(scene_axes), _hashable_axes(params_axes))
+    parts = []
+    for start in range(0, total, chunk):
+        s = _place(_take(scene, scene_axes, start, chunk, total), scene_axes, mesh)
+        p = _place(_take(params, params_axes, start, chunk, total), params_axes, mesh)
+        out = _gather(fn(s, p))
+        keep = min(chunk, total - start)
+        parts.append(jax.tree.map(lambda x: x[:keep], out))
+        if progress is not None:
+            progress(start + keep, total)
+    summary = jax.tree.map(lambda *xs: np.concatenate(xs), *[p[0] for p in parts])
+    trajectory = None
+    if keep_trajectory:
+        trajectory = jax.tree.map(lambda *xs: np.concatenate(xs), *[p[1] for p in parts])
+    return Summary(*summary), trajectory

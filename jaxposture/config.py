@@ -49,6 +49,10 @@ TOP_LEVEL = {"name": "", "description": ""}
 class ConfigError(ValueError):
     """A scenario that cannot be run; the message is one line naming the offending key."""
 
+    def __init__(self, message: str):
+        # One line whatever a key or path holds: line breaks (and other unprintables) escaped.
+        super().__init__("".join(c if c.isprintable() else repr(c)[1:-1] for c in str(message)))
+
 
 @dataclasses.dataclass(frozen=True)
 class Polygon:
@@ -104,13 +108,17 @@ def _nearest(key: str, valid) -> str:
 def _check_keys(table: dict, valid: dict, where: str) -> None:
     for key in table:
         if key not in valid:
-            raise ConfigError(f"{where}{key}: unknown key{_nearest(key, valid)}")
+            raise ConfigError(f"{where}{key}: unknown key{_nearest(str(key), valid)}")
 
 
 def _number(value: Any, key: str) -> float:
     if isinstance(value, bool) or not isinstance(value, (int, float)):
         raise ConfigError(f"{key}: expected a number, got {type(value).__name__} {value!r}")
-    if not math.isfinite(value):
+    try:
+        finite = math.isfinite(value)
+    except OverflowError:  # an integer too large for a float
+        raise ConfigError(f"{key}: must be finite, got an integer too large for a float") from None
+    if not finite:
         raise ConfigError(f"{key}: must be finite, got {value!r}")
     return float(value)
 
@@ -159,6 +167,8 @@ def _check_controller(table: dict) -> dict:
 
 def _check_polygon(vertices: np.ndarray, key: str) -> np.ndarray:
     """Drops repeated consecutive vertices; refuses fewer than 3, collinear or non-convex."""
+    if len(vertices) == 0:
+        raise ConfigError(f"{key}: a polygon needs at least 3 distinct vertices, got 0")
     keep = [vertices[0]]
     for v in vertices[1:]:
         if np.linalg.norm(v - keep[-1]) > 1e-12:
@@ -191,6 +201,11 @@ def _inside(point: np.ndarray, v: np.ndarray) -> bool:
 
 def parse(data: dict, name: str = "") -> Scenario:
     """Validate a scenario given as the dict a TOML file loads into."""
+    with np.errstate(all="ignore"):  # overflow is refused below, not warned about on stderr
+        return _parse(data, name)
+
+
+def _parse(data: dict, name: str) -> Scenario:
     if not isinstance(data, dict):
         raise ConfigError("scenario: expected a table")
     valid_top = {**{k: None for k in SCHEMA}, **TOP_LEVEL}
@@ -212,6 +227,8 @@ def parse(data: dict, name: str = "") -> Scenario:
         raise ConfigError(f"arm.lengths: a redundant planar arm needs at least 3 links, got {lengths.size}")
     for i, l in enumerate(lengths):
         _positive(l, f"arm.lengths[{i}]")
+    if not np.isfinite(np.sum(lengths)):
+        raise ConfigError("arm.lengths: the total length is too large for a float")
     n = lengths.size
     base = _array(arm.get("base", SCHEMA["arm"]["base"]), "arm.base", (2,))
     angles = np.radians(_array(arm["initial_angles_deg"], "arm.initial_angles_deg", (n,)))
@@ -250,7 +267,7 @@ def parse(data: dict, name: str = "") -> Scenario:
         vertices = _check_polygon(_array(entry["vertices"], f"{key}.vertices", (None, 2)), f"{key}.vertices")
         velocity = _array(entry.get("velocity", [0.0, 0.0]), f"{key}.velocity", (2,))
         if _inside(base, vertices):
-            raise ConfigError(f"{key}.vertices: the arm's base {tuple(base)} is inside this obstacle")
+            raise ConfigError(f"{key}.vertices: the arm's base {base.tolist()} is inside this obstacle")
         polygons.append(Polygon(vertices, velocity))
 
     reach = float(np.sum(lengths))
@@ -261,7 +278,7 @@ def parse(data: dict, name: str = "") -> Scenario:
     phi = np.cumsum(angles)
     tip = base + np.sum(lengths[:, None] * np.stack([np.cos(phi), np.sin(phi)], 1), 0)
     gap = float(np.linalg.norm(waypoints[0] - tip))
-    if gap > 1e-3 * reach:
+    if not gap <= 1e-3 * reach:  # (also refuses a NaN gap)
         raise ConfigError(
             f"path.waypoints[0]: {waypoints[0].tolist()} is {gap:.4g} from the initial end-effector at "
             f"[{tip[0]:.6g}, {tip[1]:.6g}] (allowed: 1e-3 of the arm's length, {1e-3 * reach:.4g})"
@@ -269,6 +286,8 @@ def parse(data: dict, name: str = "") -> Scenario:
     title = data.get("name", name)
     if not isinstance(title, str):
         raise ConfigError(f"name: expected a string, got {title!r}")
+    if not isinstance(data.get("description", ""), str):
+        raise ConfigError(f"description: expected a string, got {data['description']!r}")
     return Scenario(title, lengths, base, angles, radius, controller, waypoints, steps, dt, tuple(polygons))
 
 

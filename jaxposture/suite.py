@@ -26,6 +26,10 @@ def _convex_polygon(rng: np.random.Generator, centre: np.ndarray, radius: float,
     return _hull(pts)
 
 
+def _cross2(u, v) -> float:
+    return u[0] * v[1] - u[1] * v[0]
+
+
 def _hull(points: np.ndarray) -> np.ndarray:
     """Convex hull (monotone chain), counter-clockwise, no repeated or collinear vertices."""
     pts = sorted(map(tuple, points))
@@ -33,7 +37,7 @@ def _hull(points: np.ndarray) -> np.ndarray:
     def half(seq):
         out = []
         for p in seq:
-            while len(out) >= 2 and np.cross(np.subtract(out[-1], out[-2]), np.subtract(p, out[-2])) <= 1e-12:
+            while len(out) >= 2 and _cross2(np.subtract(out[-1], out[-2]), np.subtract(p, out[-2])) <= 1e-12:
                 out.pop()
             out.append(p)
         return out

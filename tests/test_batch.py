@@ -1,0 +1,88 @@
+"""Batched rollouts: vmap equals a loop, chunks equal one call, devices equal one device."""
+
+import dataclasses
+import json
+import os
+import subprocess
+import sys
+from pathlib import Path
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+import pytest
+
+import jaxposture as jp
+from jaxposture import batch, config, suite
+
+FIG6 = Path(jp.__file__).parent / "scenes" / "fig6_dynamic.toml"
+
+
+@pytest.fixture(scope="module")
+def short():
+    return dataclasses.replace(config.load(FIG6), steps=40)
+
+
+def test_grid_is_the_cartesian_product(short):
+    params = config.build_params(short, jnp.float64)
+    g = batch.grid(params, safe_distance=[0.1, 0.2], rotation_step=[1.0, 2.0, 3.0])
+    assert g.safe_distance.shape == (6,) and g.damping.shape == (6,)
+    np.testing.assert_allclose(g.safe_distance, [0.1, 0.1, 0.1, 0.2, 0.2, 0.2])
+    np.testing.assert_allclose(g.rotation_step, [1, 2, 3, 1, 2, 3])
+    np.testing.assert_allclose(g.damping, params.damping)
+
+
+def test_parameter_batch_equals_a_loop_and_chunks_equal_one_call(short):
+    scene = config.build_scene(short, jnp.float64)
+    params = config.build_params(short, jnp.float64)
+    g = batch.grid(params, safe_distance=[0.1, 0.3, 0.6], rotation_step=np.radians([5.0, 20.0]))
+    summary, traj = batch.batch_rollout(scene, g, keep_trajectory=True)
+    chunked, _ = batch.batch_rollout(scene, g, chunk_size=4)  # 4 + a padded 2
+    for i in range(6):
+        p = jax.tree.map(lambda x: x[i], g)
+        single, single_traj = jp.rollout(scene, p)
+        np.testing.assert_allclose(summary.min_clearance[i], single.min_clearance, atol=1e-9)
+        np.testing.assert_allclose(traj.theta[i], single_traj.theta, atol=1e-9)
+    for a, b in zip(summary, chunked):
+        np.testing.assert_allclose(a, b, atol=1e-9)
+
+
+def test_scene_batch_of_a_family_equals_a_loop():
+    scenes = suite.make_family("crossing", 3, num_links=7, steps=30)
+    stacked = suite.stack_scenes(scenes, jnp.float64)
+    params = config.build_params(scenes[0], jnp.float64)
+    summary, _ = batch.batch_rollout(stacked, params, scene_axes=0, params_axes=None)
+    for i, s in enumerate(scenes):
+        _, P, V, _ = stacked.obstacles.vertices.shape  # (scenes, polygons, vertices, 2)
+        one = config.build_scene(s, jnp.float64, num_vertices=V, num_polygons=P)
+        np.testing.assert_allclose(summary.min_clearance[i], jp.rollout(one, params)[0].min_clearance, atol=1e-9)
+
+
+def test_nothing_batched_is_refused(short):
+    scene = config.build_scene(short)
+    with pytest.raises(ValueError, match="nothing is batched"):
+        batch.batch_rollout(scene, config.build_params(short), params_axes=None)
+
+
+SHARDED = r"""
+import dataclasses, json, sys
+import jax, jax.numpy as jnp, numpy as np
+jax.config.update("jax_enable_x64", True)
+from jaxposture import batch, config
+assert len(jax.devices()) == 4, jax.devices()
+s = dataclasses.replace(config.load(sys.argv[1]), steps=30)
+scene, params = config.build_scene(s, jnp.float64), config.build_params(s, jnp.float64)
+g = batch.grid(params, safe_distance=np.linspace(0.1, 0.8, 6))
+many, _ = batch.batch_rollout(scene, g)                       # over the 4 devices
+one, _ = batch.batch_rollout(scene, g, mesh=batch.device_mesh(jax.devices()[:1]))
+print(json.dumps({"many": [x.tolist() for x in many], "one": [x.tolist() for x in one]}))
+"""
+
+
+def test_sharded_over_four_cpu_devices_equals_one_device():
+    env = {**os.environ, "XLA_FLAGS": "--xla_force_host_platform_device_count=4", "JAX_PLATFORMS": "cpu"}
+    out = subprocess.run([sys.executable, "-c", SHARDED, str(FIG6)], env=env, capture_output=True, text=True, timeout=300)
+    assert out.returncode == 0, out.stderr[-2000:]
+    result = json.loads(out.stdout.strip().splitlines()[-1])
+    for a, b in zip(result["many"], result["one"]):
+        np.testing.assert_allclose(a, b, atol=1e-9)

@@ -11,6 +11,8 @@ edges have zero length and never change a result. Convexity and at least three d
 non-collinear vertices are checked on the host when a scene is built, not here.
 """
 
+import functools
+
 import jax
 import jax.numpy as jnp
 
@@ -156,71 +158,175 @@ def point_in_convex_polygon(point: Array, vertices: Array) -> Array:
     return jnp.all((side >= 0) | padding)
 
 
-def segment_polygon_distance(p0: Array, p1: Array, vertices: Array) -> tuple[Array, Array, Array]:
-    """Unsigned distance between a segment and a filled convex polygon, with closest points.
+def _inv(x):
+    """1/x, and 0 where x == 0 (double where: finite gradient there)."""
+    nonzero = x != 0
+    return jnp.where(nonzero, 1.0 / jnp.where(nonzero, x, 1.0), 0.0)
 
-    Fig. 4 of the paper: d = ||h - k||, h on the link, k on the obstacle. The distance is the
-    minimum over edges of the segment-segment distance, or 0 when the segment crosses an edge or
-    has an endpoint inside (which also covers a segment fully inside). Then h = k = a common
-    point: the inside endpoint, else the crossing point with an edge.
 
-    Args:
-      p0: (2,) segment start.
-      p1: (2,) segment end.
-      vertices: (V, 2) convex polygon, either winding, possibly padded.
+def _sqrt(x):
+    """sqrt(x) for x ≥ 0, with gradient 0 (not inf) at 0 (double where)."""
+    positive = x > 0
+    return jnp.where(positive, jnp.sqrt(jnp.where(positive, x, 1.0)), 0.0)
+
+
+def _vector(x: Array, y: Array) -> Array:
+    """(2,) from two scalars, behind an optimisation barrier: fused into a concatenate, the long
+    elementwise chains that make x and y would be emitted per output element with a branch per
+    operand, unvectorised (10–100× slower on CPU)."""
+    x, y = jax.lax.optimization_barrier((x, y))
+    return jnp.stack([x, y])
+
+
+def _contact(p0: Array, p1: Array, vertices: Array):
+    """The distance computation shared by both distance functions, written for speed.
+
+    The loop over the V edges is unrolled in Python and every quantity is a scalar per edge, so
+    under ``jax.vmap`` XLA fuses it into a few elementwise kernels with no reduction over a tiny
+    axis. Only running minima and the index of the winner are carried through the loop; the
+    witness points are rebuilt from that index afterwards (carrying them through the loop makes
+    XLA recompute the whole chain per output: 50–400× slower on CPU).
 
     Returns:
-      distance: () minimum Euclidean distance, >= 0.
-      h: (2,) closest point on the segment.
-      k: (2,) closest point on the polygon.
+      distance_sq: () squared Euclidean distance when separated (candidates: each vertex onto
+        the segment, each endpoint onto each edge; in the plane one of them is the closest pair).
+      h, k: (2,) the closest pair.
+      separation: () the largest separating-axis gap (SAT over the outward edge normals and the
+        segment's normals): > 0 separated, ≤ 0 touching or overlapping, then minus the depth.
+      escape: (2,) unit axis of that gap, pointing the way the segment should move.
+      crossing: (2,) a common point when they meet (an endpoint inside, else a crossing point).
+    """
+    V = vertices.shape[0]
+    dtype = vertices.dtype
+    vx = [vertices[i, 0] for i in range(V)]
+    vy = [vertices[i, 1] for i in range(V)]
+    ax, ay, bx, by = p0[0], p0[1], p1[0], p1[1]
+    sx, sy = bx - ax, by - ay
+    s_sq = sx * sx + sy * sy
+    s_inv_sq = _inv(s_sq)
+    area = sum(vx[i] * vy[(i + 1) % V] - vy[i] * vx[(i + 1) % V] for i in range(V))
+    orient = jnp.where(area >= 0, 1.0, -1.0).astype(dtype)
+
+    def dist_sq(px, py, qx, qy, dx, dy, inv_sq):
+        t = jnp.clip(((px - qx) * dx + (py - qy) * dy) * inv_sq, 0.0, 1.0)
+        return (px - qx - t * dx) ** 2 + (py - qy - t * dy) ** 2
+
+    best = which = None  # candidate c = 3 i + {0: vertex i onto segment, 1: p0 onto edge i, 2: p1}
+    sep = axis = deep_b = None  # best SAT gap, its edge, whether p1 is the deeper endpoint
+    inside_a = inside_b = None
+    pmin = pmax = None
+    for i in range(V):
+        j = (i + 1) % V
+        ex, ey = vx[j] - vx[i], vy[j] - vy[i]
+        e_sq = ex * ex + ey * ey
+        e_inv_sq = _inv(e_sq)
+        for c, d_sq in enumerate((
+            dist_sq(vx[i], vy[i], ax, ay, sx, sy, s_inv_sq),
+            dist_sq(ax, ay, vx[i], vy[i], ex, ey, e_inv_sq),
+            dist_sq(bx, by, vx[i], vy[i], ex, ey, e_inv_sq),
+        )):
+            if best is None:
+                best, which = d_sq, jnp.zeros((), jnp.int32)
+            else:
+                better = d_sq < best
+                best, which = jnp.where(better, d_sq, best), jnp.where(better, 3 * i + c, which)
+        e_inv = _inv(_sqrt(e_sq))
+        nx, ny = orient * ey * e_inv, -orient * ex * e_inv
+        ga, gb = (ax - vx[i]) * nx + (ay - vy[i]) * ny, (bx - vx[i]) * nx + (by - vy[i]) * ny
+        gap = jnp.where(e_sq > 0, jnp.minimum(ga, gb), -jnp.inf)
+        if sep is None:
+            sep, axis, deep_b = gap, jnp.zeros((), jnp.int32), gb < ga
+        else:
+            better = gap > sep
+            sep, axis, deep_b = jnp.where(better, gap, sep), jnp.where(better, i, axis), jnp.where(better, gb < ga, deep_b)
+        in_a, in_b = (ga <= 0) | (e_sq == 0), (gb <= 0) | (e_sq == 0)
+        inside_a = in_a if inside_a is None else inside_a & in_a
+        inside_b = in_b if inside_b is None else inside_b & in_b
+        proj = (vx[i] - ax) * sy - (vy[i] - ay) * sx  # |s| × signed offset of vertex i from the line
+        pmin = proj if pmin is None else jnp.minimum(pmin, proj)
+        pmax = proj if pmax is None else jnp.maximum(pmax, proj)
+    # Materialise the loop's results once: without the barrier XLA fuses the long select chains
+    # into every consumer and recomputes them per output (about 20× slower on CPU).
+    best, which, sep, axis, inside_a, inside_b, pmin, pmax = jax.lax.optimization_barrier(
+        (best, which, sep, axis, inside_a, inside_b, pmin, pmax)
+    )
+    s_inv = _inv(_sqrt(s_sq))
+    polygon_left = pmin >= -pmax  # the polygon lies mostly on the +n_s side, n_s = (sy, -sx)/|s|
+    seg_gap = jnp.where(s_sq > 0, jnp.maximum(pmin, -pmax) * s_inv, -jnp.inf)
+    use_segment = seg_gap > sep
+    separation = jnp.maximum(sep, seg_gap)
+
+    # Rebuild the witnesses from the winners' indices (one-hot selects, not gathers: a gather
+    # per pair is slow on CPU).
+    def pick(index, xs):
+        out = xs[0]
+        for n in range(1, V):
+            out = jnp.where(index == n, xs[n], out)
+        return out
+
+    i = which // 3
+    kind = which % 3
+    nxt_x, nxt_y = vx[1:] + vx[:1], vy[1:] + vy[:1]
+    q0x, q0y, q1x, q1y = pick(i, vx), pick(i, vy), pick(i, nxt_x), pick(i, nxt_y)
+    ex, ey = q1x - q0x, q1y - q0y
+    t_vertex = jnp.clip(((q0x - ax) * sx + (q0y - ay) * sy) * s_inv_sq, 0.0, 1.0)
+    px, py = jnp.where(kind == 1, ax, bx), jnp.where(kind == 1, ay, by)
+    t_edge = jnp.clip(((px - q0x) * ex + (py - q0y) * ey) * _inv(ex * ex + ey * ey), 0.0, 1.0)
+    vertex_kind = kind == 0
+    h = (jnp.where(vertex_kind, ax + t_vertex * sx, px), jnp.where(vertex_kind, ay + t_vertex * sy, py))
+    k = (jnp.where(vertex_kind, q0x, q0x + t_edge * ex), jnp.where(vertex_kind, q0y, q0y + t_edge * ey))
+
+    a0x, a0y, a1x, a1y = pick(axis, vx), pick(axis, vy), pick(axis, nxt_x), pick(axis, nxt_y)
+    inv_len = _inv(_sqrt((a1x - a0x) ** 2 + (a1y - a0y) ** 2))
+    side = jnp.where(polygon_left, -1.0, 1.0)
+    escape = (
+        jnp.where(use_segment, side * sy * s_inv, orient * (a1y - a0y) * inv_len),
+        jnp.where(use_segment, -side * sx * s_inv, orient * (a0x - a1x) * inv_len),
+    )
+
+    # A common point when they meet: an endpoint inside, else a crossing of the segment with an edge.
+    crossing_s = jnp.zeros((), dtype)
+    any_hit = jnp.zeros((), bool)
+    for n in range(V):
+        ex, ey = vx[(n + 1) % V] - vx[n], vy[(n + 1) % V] - vy[n]
+        den = sx * ey - sy * ex
+        rx, ry = vx[n] - ax, vy[n] - ay
+        inv_den = _inv(den)
+        s_par, t_par = (rx * ey - ry * ex) * inv_den, (rx * sy - ry * sx) * inv_den
+        hits = (den != 0) & (s_par >= 0) & (s_par <= 1) & (t_par >= 0) & (t_par <= 1)
+        crossing_s = jnp.where(hits, s_par, crossing_s)
+        any_hit = any_hit | hits
+    # Where the closest pair already touches (a segment along an edge, through a vertex), it is
+    # the common point: crossings of nearly parallel lines are at the mercy of rounding there.
+    touching = ~any_hit | (best <= (64 * jnp.finfo(dtype).eps) ** 2 * (1.0 + s_sq))
+    common = (
+        jnp.where(inside_a, ax, jnp.where(inside_b, bx, jnp.where(touching, h[0], ax + crossing_s * sx))),
+        jnp.where(inside_a, ay, jnp.where(inside_b, by, jnp.where(touching, h[1], ay + crossing_s * sy))),
+    )
+    return best, h, k, separation, escape, common
+
+
+def segment_polygon_distance(p0: Array, p1: Array, vertices: Array) -> tuple[Array, Array, Array]:
+    """Minimum distance between a segment and a filled convex polygon, with closest points.
+
+    Args:
+      p0, p1: (2,) the segment's ends.  vertices: (V, 2) a convex polygon, either winding,
+        possibly padded by repeating its last vertex.
+
+    Returns:
+      distance: () d ≥ 0, 0 when they meet; h: (2,) closest point on the segment; k: (2,)
+      closest point on the polygon (Fig. 4: d = ‖h - k‖). When they meet, h = k = a common
+      point (an endpoint inside the polygon, or a crossing of the segment with an edge).
     """
     _check_point(p0, "p0")
     _check_point(p1, "p1")
     _check_polygon(vertices)
-    edge_starts, edge_ends = vertices, jnp.roll(vertices, -1, axis=0)
-    per_edge = jax.vmap(_closest_points_and_crossing, in_axes=(None, None, 0, 0))
-    s, t, crosses = per_edge(p0, p1, edge_starts, edge_ends)
-    on_segment = p0[None, :] + s[:, None] * (p1 - p0)[None, :]
-    on_edge = edge_starts + t[:, None] * (edge_ends - edge_starts)
-    distances = jnp.where(crosses, 0.0, _safe_norm(on_segment - on_edge))
-    best = jnp.argmin(distances)
-    h = on_segment[best]
-    k = jnp.where(crosses[best], h, on_edge[best])  # a crossing is one point: make h == k exactly
-
-    p0_inside = point_in_convex_polygon(p0, vertices)
-    p1_inside = point_in_convex_polygon(p1, vertices)
-    inside_point = jnp.where(p0_inside, p0, p1)
-    any_inside = p0_inside | p1_inside
-    h = jnp.where(any_inside, inside_point, h)
-    k = jnp.where(any_inside, inside_point, k)
-    distance = jnp.where(any_inside, 0.0, distances[best])
-    return distance, h, k
-
-
-def _penetration(p0: Array, p1: Array, vertices: Array) -> tuple[Array, Array]:
-    """Penetration depth and escape direction by the separating-axis theorem.
-
-    The minimum translation of the segment S out of the polygon P is along a face normal u of the
-    Minkowski difference P - S, i.e. an outward polygon edge normal or either segment normal, and
-    has length min_u [max_P (u . v) - min_S (u . x)]. Extra directions can only raise that minimum,
-    so the mask just drops undefined normals (padding edges, a zero-length segment).
-
-    Returns:
-      depth: () minimum translation distance (<= 0 when the shapes are separated along an axis).
-      normal: (2,) unit escape direction of the segment.
-    """
-    edge_normals, has_length = _outward_edge_normals(vertices)
-    direction = p1 - p0
-    length = _safe_norm(direction)
-    segment_normal = jnp.stack([direction[1], -direction[0]]) / jnp.where(length > 0, length, 1.0)
-    axes = jnp.concatenate([edge_normals, segment_normal[None, :], -segment_normal[None, :]])
-    valid = jnp.concatenate([has_length, jnp.stack([length > 0, length > 0])])
-
-    polygon_support = jnp.max(vertices @ axes.T, axis=0)  # (V + 2,) max_P u . v
-    segment_low = jnp.minimum(axes @ p0, axes @ p1)       # (V + 2,) min_S u . x
-    overlap = jnp.where(valid, polygon_support - segment_low, jnp.inf)
-    best = jnp.argmin(overlap)
-    return overlap[best], axes[best]
+    _, h, k, sep, _, common = _contact(p0, p1, vertices)
+    best = (h[0] - k[0]) ** 2 + (h[1] - k[1]) ** 2  # from the witnesses, so d = ‖h - k‖ exactly
+    meet = sep <= 0
+    h = _vector(*[jnp.where(meet, c, x) for c, x in zip(common, h)])
+    k = _vector(*[jnp.where(meet, c, x) for c, x in zip(common, k)])
+    return jnp.where(meet, 0.0, _sqrt(best)), h, k
 
 
 def signed_segment_polygon_distance(
@@ -230,7 +336,8 @@ def signed_segment_polygon_distance(
 
     A departure from the paper, whose d is unsigned: inside an obstacle the unsigned distance is
     flat 0 and gives no gradient, so here it is minus the penetration depth (the minimum
-    translation distance that separates the shapes), which is continuous through 0.
+    translation distance that separates the shapes, by the separating-axis theorem over the
+    polygon's edge normals and the segment's normals), which is continuous through 0.
 
     Separated (distance > 0): as `segment_polygon_distance`, with normal = (h - k) / distance.
     Touching or penetrating (distance <= 0), or separated by less than rounding noise (64 eps
@@ -250,24 +357,51 @@ def signed_segment_polygon_distance(
       k: (2,) witness point on the polygon, with h - k = distance * normal.
       normal: (2,) unit vector in which the segment should move to get away.
     """
-    distance, h, k = segment_polygon_distance(p0, p1, vertices)
-    separated = distance > 0
-    depth, escape = _penetration(p0, p1, vertices)
+    _check_point(p0, "p0")
+    _check_point(p1, "p1")
+    _check_polygon(vertices)
+    _, (hx, hy), (kx, ky), sep, (ex, ey), _ = _contact(p0, p1, vertices)
+    separated = sep > 0
+    distance = _sqrt((hx - kx) ** 2 + (hy - ky) ** 2)  # from the witnesses: d = ‖h - k‖ exactly
     # Rounding may leave a touching pair slightly "separated" along an axis; clamp to touching.
-    # (where, not maximum: at depth == 0 the gradient is that of depth, not half of it.)
-    depth = jnp.where(depth >= 0, depth, 0.0)
-
-    # Witness pair for penetration: translate out by the escape vector, take the contact point.
-    shift = depth * escape
-    _, contact, _ = segment_polygon_distance(p0 + shift, p1 + shift, vertices)
-
+    # (where, not minimum: at depth == 0 the gradient is that of depth, not half of it.)
+    depth = jnp.where(separated, 0.0, -sep)
+    # Witness pair for penetration: translate out by the escape vector, take the contact point
+    # (the deepest endpoint alone could land beyond the end of the escape edge).
+    shift = depth * _vector(ex, ey)
+    _, (cx, cy), _, _, _, _ = _contact(p0 + shift, p1 + shift, vertices)
     # Below rounding noise, h - k has no reliable direction (e.g. a segment lying on an edge);
     # there the separating axis is used, which is also a direction that increases the distance.
-    scale = jnp.max(jnp.abs(jnp.concatenate([p0[None, :], p1[None, :], vertices])))
-    reliable = distance > 64 * jnp.finfo(distance.dtype).eps * scale
-    # Double where: the division never sees distance == 0.
-    safe_distance = jnp.where(reliable, distance, 1.0)
-    normal = jnp.where(reliable, (h - k) / safe_distance, escape)
-    h = jnp.where(separated, h, contact - shift)
-    k = jnp.where(separated, k, contact)
+    scale = functools.reduce(jnp.maximum, [jnp.abs(x) for x in (*p0, *p1, *vertices.reshape(-1))])
+    reliable = separated & (distance > 64 * jnp.finfo(distance.dtype).eps * scale)
+    inv_distance = _inv(jnp.where(reliable, distance, 1.0))
+    normal = _vector(jnp.where(reliable, (hx - kx) * inv_distance, ex), jnp.where(reliable, (hy - ky) * inv_distance, ey))
+    h = _vector(jnp.where(separated, hx, cx - depth * ex), jnp.where(separated, hy, cy - depth * ey))
+    k = _vector(jnp.where(separated, kx, cx), jnp.where(separated, ky, cy))
     return jnp.where(separated, distance, -depth), h, k, normal
+
+
+def signed_distance(p0: Array, p1: Array, vertices: Array) -> Array:
+    """() the signed distance of :func:`signed_segment_polygon_distance` alone, at a tenth of
+    its cost (no witness points): what clearance checks need."""
+    best, _, _, sep, _, _ = _contact(p0, p1, vertices)
+    return jnp.where(sep > 0, _sqrt(best), sep)
+
+
+def escape_terms(p0: Array, p1: Array, vertices: Array) -> tuple[Array, Array, Array, Array, Array]:
+    """What Eq. 18 needs, as scalars: (signed distance, h_x, h_y, normal_x, normal_y).
+
+    As :func:`signed_segment_polygon_distance` where separated. Overlapping, h is a common point
+    (an endpoint inside, else a crossing) rather than the deepest point, and the normal is the
+    escape axis; this skips that function's second pass, which the control step does not need.
+    Scalars rather than (2,) vectors because that is what keeps the control step fast: stacking
+    the results makes XLA emit the whole computation once per vector element, unvectorised.
+    """
+    best, (hx, hy), (kx, ky), sep, (ex, ey), (cx, cy) = _contact(p0, p1, vertices)
+    separated = sep > 0
+    distance = _sqrt(best)
+    positive = separated & (distance > 0)
+    inv_distance = _inv(jnp.where(positive, distance, 1.0))
+    nx = jnp.where(positive, (hx - kx) * inv_distance, ex)
+    ny = jnp.where(positive, (hy - ky) * inv_distance, ey)
+    return jnp.where(separated, distance, sep), jnp.where(separated, hx, cx), jnp.where(separated, hy, cy), nx, ny

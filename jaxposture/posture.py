@@ -14,7 +14,7 @@ from __future__ import annotations
 import jax
 import jax.numpy as jnp
 
-from .geometry import signed_segment_polygon_distance
+from .geometry import escape_terms
 from .kinematics import PlanarArm, absolute_angles, joint_positions, link_vectors
 from .params import ControllerParams
 
@@ -90,14 +90,14 @@ def escape_angles(
       (P,) escape angles [rad] and (P,) signed distances d_ij (negative when penetrating).
     """
     proximal = pivot - orientation
-    dist, h, _, normal = jax.vmap(signed_segment_polygon_distance, in_axes=(None, None, 0))(
-        proximal, pivot, vertices
-    )
+    dist, hx, hy, nx, ny = jax.vmap(escape_terms, in_axes=(None, None, 0))(proximal, pivot, vertices)
     d = dist - radius
-    lever_sq = jnp.sum((pivot[None, :] - h) ** 2, axis=-1)
+    lever_sq = (pivot[0] - hx) ** 2 + (pivot[1] - hy) ** 2
     positive = lever_sq > 0
     lever = jnp.where(positive, jnp.sqrt(jnp.where(positive, lever_sq, 1.0)), 0.0)  # double where
-    grad = jax.vmap(eq18_scaled_gradient, in_axes=(None, 0, 0))(orientation, lever, normal)
+    # Eq. (18) as in eq18_scaled_gradient, on the normal's components (stacking them into
+    # vectors here costs the control step a factor of ~2 on CPU).
+    grad = -2.0 * lever * (orientation[0] * ny - orientation[1] * nx) / jnp.sum(orientation**2)
     # Eq. (20); departs for d < 0 (penetration): the factor is held at its maximum, 1, instead
     # of falling again, so a link inside an obstacle keeps escaping at the full rate.
     closeness = 1.0 - (jnp.maximum(d, 0.0) / safe_distance) ** 2

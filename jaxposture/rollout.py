@@ -12,7 +12,7 @@ import jax
 import jax.numpy as jnp
 
 from .control import posture_step
-from .geometry import signed_segment_polygon_distance
+from .geometry import signed_distance
 from .kinematics import PlanarArm, end_effector, joint_positions
 from .params import ControllerParams
 from .scene import Scene
@@ -24,9 +24,9 @@ def clearance(arm: PlanarArm, theta: jax.Array, vertices: jax.Array, active: jax
     Negative is penetration depth. Args: theta (n,) [rad]; vertices (P, V, 2); active (P,) bool.
     """
     H = joint_positions(arm, theta)
-    per_polygon = jax.vmap(signed_segment_polygon_distance, in_axes=(None, None, 0))
+    per_polygon = jax.vmap(signed_distance, in_axes=(None, None, 0))
     per_link = jax.vmap(per_polygon, in_axes=(0, 0, None))
-    d = per_link(H[:-1], H[1:], vertices)[0]  # (n, P)
+    d = per_link(H[:-1], H[1:], vertices)  # (n, P)
     return jnp.min(jnp.where(active[None, :], d, jnp.inf)) - arm.radius
 
 

@@ -37,11 +37,11 @@ class ControllerParams:
 DEFAULTS = dict(
     safe_distance=0.7,
     rotation_step=math.radians(10.0),
-    null_space_gain=1.0,
+    null_space_gain=1.5,
     tracking_gain=1.0,
     damping=0.05,
     singular_threshold=0.1,
-    max_joint_step=math.radians(5.0),
+    max_joint_step=math.radians(2.0),
 )
 
 

@@ -184,6 +184,9 @@ def main(argv: list[str] | None = None) -> int:
     except config.ConfigError as error:
         print(f"jaxposture: error: {error}", file=sys.stderr)
         return 2
+    except OSError as error:  # the output folder cannot be written: say so in one line
+        print(f"jaxposture: error: cannot write output: {error}", file=sys.stderr)
+        return 1
 
 
 if __name__ == "__main__":  # pragma: no cover

@@ -46,6 +46,10 @@ SCHEMA: dict[str, dict[str, Any]] = {
 TOP_LEVEL = {"name": "", "description": ""}
 
 
+MAX_MAGNITUDE = 1e15  # beyond this, float32 squares of distances overflow
+MAX_STEPS = 10_000_000
+
+
 class ConfigError(ValueError):
     """A scenario that cannot be run; the message is one line naming the offending key."""
 
@@ -120,6 +124,8 @@ def _number(value: Any, key: str) -> float:
         raise ConfigError(f"{key}: must be finite, got an integer too large for a float") from None
     if not finite:
         raise ConfigError(f"{key}: must be finite, got {value!r}")
+    if abs(value) > MAX_MAGNITUDE:
+        raise ConfigError(f"{key}: {value!r} is too large (at most {MAX_MAGNITUDE:g} in magnitude; runs are float32)")
     return float(value)
 
 
@@ -246,8 +252,8 @@ def _parse(data: dict, name: str) -> Scenario:
     steps = path.get("steps", SCHEMA["path"]["steps"])
     if isinstance(steps, bool) or not isinstance(steps, int):
         raise ConfigError(f"path.steps: expected a whole number, got {steps!r}")
-    if steps < 1:
-        raise ConfigError(f"path.steps: must be at least 1, got {steps}")
+    if not 1 <= steps <= MAX_STEPS:
+        raise ConfigError(f"path.steps: must be between 1 and {MAX_STEPS:,}, got {steps}")
 
     simulation = data.get("simulation", {})
     _check_keys(simulation, SCHEMA["simulation"], "simulation.")

@@ -70,6 +70,11 @@ def simulate(scenario: config.Scenario) -> RunResult:
     return RunResult(metrics, arrays)
 
 
+def _json_safe(metrics: dict[str, Any]) -> dict[str, Any]:
+    """Non-finite floats as null (strict JSON has no Infinity): e.g. clearance with no obstacle."""
+    return {k: (None if isinstance(v, float) and not np.isfinite(v) else v) for k, v in metrics.items()}
+
+
 def write_atomically(out: Path, write: Callable[[Path], None]) -> None:
     """Call ``write(tmp)`` on a fresh temporary folder, then move it to ``out`` (replacing it)."""
     out = Path(out)
@@ -114,7 +119,7 @@ def run_scenario(
 
     def write(folder: Path) -> None:
         np.savez_compressed(folder / "trajectory.npz", **result.arrays)
-        (folder / "metrics.json").write_text(json.dumps(result.metrics, indent=2) + "\n")
+        (folder / "metrics.json").write_text(json.dumps(_json_safe(result.metrics), indent=2) + "\n")
         if figures:
             progress("drawing figures")
             title = f"{scenario.name}: {result.metrics['method']}"

@@ -363,8 +363,8 @@ REFUSALS = [
     pytest.param(_set("arm", "link_radius", -0.05), "arm.link_radius", "non-negative", id="negative-radius"),
     pytest.param(_set("controller", "safe_distance", -0.3), "controller.safe_distance", "positive", id="negative-ds"),
     pytest.param(_set("simulation", "dt", -0.01), "simulation.dt", "positive", id="negative-dt"),
-    pytest.param(_set("path", "steps", -5), "path.steps", "at least 1", id="negative-steps"),
-    pytest.param(_set("path", "steps", 0), "path.steps", "at least 1", id="zero-steps"),
+    pytest.param(_set("path", "steps", -5), "path.steps", "between 1 and", id="negative-steps"),
+    pytest.param(_set("path", "steps", 0), "path.steps", "between 1 and", id="zero-steps"),
     # unknown method: the valid ones listed
     pytest.param(_set("controller", "method", "rrt"), "controller.method", "posture, pseudoinverse", id="unknown-method"),
     # polygons
@@ -454,3 +454,20 @@ def test_load_refuses_bad_files(tmp_path, write, fragment):
 
 def test_parse_refuses_a_non_table():
     assert "scenario" in refusal([1, 2, 3])
+
+
+def test_limits_on_steps_and_magnitudes_are_refused_in_one_line():
+    import tomllib
+    from pathlib import Path as _P
+
+    import jaxposture as _jp
+
+    data = tomllib.loads((_P(_jp.__file__).parent / "scenes" / "fig6_dynamic.toml").read_text())
+    data["path"]["steps"] = 10**12
+    with pytest.raises(config.ConfigError, match=r"^path\.steps: must be between 1 and") as e:
+        config.parse(data)
+    assert "\n" not in str(e.value)
+    data = tomllib.loads((_P(_jp.__file__).parent / "scenes" / "fig6_dynamic.toml").read_text())
+    data["obstacles"][0]["vertices"][0][0] = 1e39
+    with pytest.raises(config.ConfigError, match=r"obstacles\[0\]\.vertices\[0\]\[0\]: .* too large"):
+        config.parse(data)

@@ -15,6 +15,7 @@ import pytest
 import jaxposture as jp
 from jaxposture import batch, config, suite
 
+_rollout = jax.jit(jp.rollout, static_argnames=("method", "keep_trajectory"))
 FIG6 = Path(jp.__file__).parent / "scenes" / "fig6_dynamic.toml"
 
 
@@ -40,7 +41,7 @@ def test_parameter_batch_equals_a_loop_and_chunks_equal_one_call(short):
     chunked, _ = batch.batch_rollout(scene, g, chunk_size=4)  # 4 + a padded 2
     for i in range(6):
         p = jax.tree.map(lambda x: x[i], g)
-        single, single_traj = jp.rollout(scene, p)
+        single, single_traj = _rollout(scene, p)
         np.testing.assert_allclose(summary.min_clearance[i], single.min_clearance, atol=1e-9)
         np.testing.assert_allclose(traj.theta[i], single_traj.theta, atol=1e-9)
     for a, b in zip(summary, chunked):
@@ -55,7 +56,7 @@ def test_scene_batch_of_a_family_equals_a_loop():
     for i, s in enumerate(scenes):
         _, P, V, _ = stacked.obstacles.vertices.shape  # (scenes, polygons, vertices, 2)
         one = config.build_scene(s, jnp.float64, num_vertices=V, num_polygons=P)
-        np.testing.assert_allclose(summary.min_clearance[i], jp.rollout(one, params)[0].min_clearance, atol=1e-9)
+        np.testing.assert_allclose(summary.min_clearance[i], _rollout(one, params)[0].min_clearance, atol=1e-9)
 
 
 def test_nothing_batched_is_refused(short):

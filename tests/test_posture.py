@@ -26,6 +26,18 @@ def test_eq18_by_hand_matches_grad_of_eq19():
         np.testing.assert_allclose(by_hand, grad / (d * length), rtol=1e-9, atol=1e-12)
 
 
+_distance = jax.jit(jp.segment_polygon_distance)
+
+
+@jax.jit
+def _d_sq_grad(angle, length, pivot):
+    def d_sq(a):
+        O = length * jnp.stack([jnp.cos(a), jnp.sin(a)])
+        return jp.segment_polygon_distance(pivot - O, pivot, SQUARE)[0] ** 2
+
+    return jax.grad(d_sq)(angle)
+
+
 def test_eq18_matches_derivative_of_the_true_distance():
     """Envelope theorem: turning the link about its distal end changes d² as Eq. 18 says."""
     rng = np.random.default_rng(1)
@@ -34,17 +46,13 @@ def test_eq18_matches_derivative_of_the_true_distance():
         pivot = jnp.asarray(rng.uniform(-1, 3, 2))
         length, angle = rng.uniform(0.5, 2.0), rng.uniform(-np.pi, np.pi)
 
-        def d_sq(a):
-            O = length * jnp.stack([jnp.cos(a), jnp.sin(a)])
-            return jp.segment_polygon_distance(pivot - O, pivot, SQUARE)[0] ** 2
-
-        d, h, k = jp.segment_polygon_distance(pivot - length * jnp.array([np.cos(angle), np.sin(angle)]), pivot, SQUARE)
+        d, h, k = _distance(pivot - length * jnp.array([np.cos(angle), np.sin(angle)]), pivot, SQUARE)
         if d < 0.05:
             continue
         O = length * jnp.array([np.cos(angle), np.sin(angle)])
         lever = jnp.linalg.norm(pivot - h)
         by_hand = posture.eq18_scaled_gradient(O, lever, (h - k) / d) * d * length
-        np.testing.assert_allclose(by_hand, jax.grad(d_sq)(jnp.asarray(angle)), rtol=1e-6, atol=1e-9)
+        np.testing.assert_allclose(by_hand, _d_sq_grad(jnp.asarray(angle), length, pivot), rtol=1e-6, atol=1e-9)
         checked += 1
 
 
@@ -103,6 +111,14 @@ def test_padded_obstacles_never_act():
     np.testing.assert_allclose(z_padded, z_none, atol=1e-15)
 
 
+@jax.jit
+def _loss_grad(arm, theta, polygons, motion, params):
+    def loss(th, p):
+        return jnp.sum(jp.posture_velocity(arm, th, polygons, jnp.array([True]), motion, p) ** 2)
+
+    return jax.grad(loss, argnums=(0, 1))(theta, params)
+
+
 def test_gradients_are_finite_at_contact_at_ds_and_straight():
     arm, theta = _scene_arm()
     H = jp.joint_positions(arm, theta)
@@ -113,12 +129,8 @@ def test_gradients_are_finite_at_contact_at_ds_and_straight():
         corner = mid + jnp.array([0.0, offset])
         poly = corner[None, :] + jnp.array([[-0.3, 0.0], [0.3, 0.0], [0.3, 0.5], [-0.3, 0.5]])
 
-        def loss(th, p):
-            return jnp.sum(jp.posture_velocity(arm, th, poly[None], jnp.array([True]), motion, p) ** 2)
-
-        g_theta, g_params = jax.grad(loss, argnums=(0, 1))(theta, params)
+        g_theta, g_params = _loss_grad(arm, theta, poly[None], motion, params)
         assert np.all(np.isfinite(g_theta)), offset
         assert all(np.all(np.isfinite(x)) for x in jax.tree.leaves(g_params)), offset
-    straight = jnp.zeros(5)
-    g = jax.grad(lambda th: jnp.sum(jp.posture_velocity(arm, th, poly[None], jnp.array([True]), motion, params) ** 2))(straight)
+    g, _ = _loss_grad(arm, jnp.zeros(5), poly[None], motion, params)  # a straight arm
     assert np.all(np.isfinite(g))

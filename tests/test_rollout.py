@@ -1,5 +1,6 @@
 """One step and whole episodes: jit equals eager, vmap equals a loop, no recompilation."""
 
+import dataclasses
 import math
 
 import jax
@@ -14,8 +15,6 @@ FIG6 = config.load(config.Path(jp.__file__).parent / "scenes" / "fig6_dynamic.to
 
 
 def _short(scenario, steps=60):
-    import dataclasses
-
     return dataclasses.replace(scenario, steps=steps)
 
 
@@ -25,7 +24,7 @@ def scene():
 
 
 def _params(**kw):
-    return jp.controller_params(jnp.float64, safe_distance=0.3, **kw)
+    return jp.controller_params(jnp.float64, **{"safe_distance": 0.3, **kw})
 
 
 def test_step_jit_equals_eager(scene):
@@ -40,8 +39,10 @@ def test_step_vmap_equals_loop(scene):
     rng = np.random.default_rng(0)
     thetas = scene.theta0[None, :] + jnp.asarray(rng.normal(scale=0.05, size=(6, scene.theta0.shape[0])))
     ds = jnp.asarray([0.1, 0.2, 0.3, 0.5, 0.8, 1.2])
+    @jax.jit
     def step(theta, d):
-        return jp.posture_step(scene.arm, scene.obstacles.vertices, scene.obstacles.active, theta, scene.targets[0], scene.targets[1], _params() .__class__(**{**_params().__dict__, "safe_distance": d}))[0]
+        params = dataclasses.replace(_params(), safe_distance=d)
+        return jp.posture_step(scene.arm, scene.obstacles.vertices, scene.obstacles.active, theta, scene.targets[0], scene.targets[1], params)[0]
     batched = jax.vmap(step)(thetas, ds)
     for i in range(6):
         np.testing.assert_allclose(batched[i], step(thetas[i], ds[i]), atol=1e-12)
@@ -57,7 +58,7 @@ def test_rollout_jit_equals_eager_and_vmap_equals_loop(scene):
 
     steps = jnp.radians(jnp.asarray([2.0, 5.0, 10.0, 20.0]))
     def one(w):
-        p = jp.ControllerParams(**{**params.__dict__, "rotation_step": w})
+        p = dataclasses.replace(params, rotation_step=w)
         return run(scene, p, keep_trajectory=False)[0]
     batched = jax.vmap(one)(steps)
     for i, w in enumerate(steps):
@@ -87,7 +88,7 @@ def test_new_parameter_values_reuse_the_compiled_program(scene):
 
     for d_s in (0.2, 0.3, 0.5):
         for w in (5.0, 10.0):
-            run(_params(rotation_step=math.radians(w)).__class__(**{**_params(rotation_step=math.radians(w)).__dict__, "safe_distance": jnp.asarray(d_s)}))
+            run(_params(rotation_step=math.radians(w), safe_distance=d_s))
     assert len(traces) == 1
 
 

@@ -36,6 +36,8 @@ def _cmd_run(args: argparse.Namespace) -> int:
     print(f"{scenario.name}: {m['method']} — {verdict}")
     print(f"  min clearance       {m['min_clearance']:.4f} (d_s = {m['safe_distance']:g})")
     print(f"  max tracking error  {m['max_tracking_error']:.3e} ({m['max_tracking_error'] / m['arm_length']:.1e} of the arm's length)")
+    if m["first_unreachable_step"] is not None:
+        print(f"  OUT OF REACH        the target leaves the arm's reach from step {m['first_unreachable_step']}")
     print(f"  wall time           {m['wall_time_s']:.2f} s ({m['steps']} steps, compile included)")
     print(f"  wrote               {out}/")
     return 0

@@ -28,7 +28,7 @@ from .scene import Obstacles, Scene
 
 # Every key a scenario file may hold, with its default (None: required).
 SCHEMA: dict[str, dict[str, Any]] = {
-    "arm": {"lengths": None, "base": [0.0, 0.0], "initial_angles_deg": None, "link_radius": 0.0},
+    "arm": {"lengths": None, "base": [0.0, 0.0], "initial_angles_deg": None, "link_radius": 0.0, "joint_limits_deg": None},
     "controller": {
         "method": "posture",
         "safe_distance": DEFAULTS["safe_distance"],
@@ -78,6 +78,7 @@ class Scenario:
     steps: int
     dt: float
     obstacles: tuple[Polygon, ...]
+    joint_limits: np.ndarray | None = None  # (n, 2) [rad], or None
 
     @property
     def reach(self) -> float:
@@ -240,6 +241,18 @@ def _parse(data: dict, name: str) -> Scenario:
     angles = np.radians(_array(arm["initial_angles_deg"], "arm.initial_angles_deg", (n,)))
     radius = _positive(_number(arm.get("link_radius", 0.0), "arm.link_radius"), "arm.link_radius", True)
 
+    limits = None
+    if arm.get("joint_limits_deg") is not None:
+        limits = np.radians(_array(arm["joint_limits_deg"], "arm.joint_limits_deg", (n, 2)))
+        for i, (low, high) in enumerate(limits):
+            if not low < high:
+                raise ConfigError(f"arm.joint_limits_deg[{i}]: the lower bound must be below the upper, got {np.degrees([low, high]).tolist()}")
+            if not low <= angles[i] <= high:
+                raise ConfigError(
+                    f"arm.initial_angles_deg[{i}]: {np.degrees(angles[i]):g}° is outside its joint limits "
+                    f"{np.degrees([low, high]).tolist()}"
+                )
+
     controller = _check_controller(dict(data.get("controller", {})))
 
     path = data["path"]
@@ -294,7 +307,7 @@ def _parse(data: dict, name: str) -> Scenario:
         raise ConfigError(f"name: expected a string, got {title!r}")
     if not isinstance(data.get("description", ""), str):
         raise ConfigError(f"description: expected a string, got {data['description']!r}")
-    return Scenario(title, lengths, base, angles, radius, controller, waypoints, steps, dt, tuple(polygons))
+    return Scenario(title, lengths, base, angles, radius, controller, waypoints, steps, dt, tuple(polygons), limits)
 
 
 def load(path: str | Path) -> Scenario:
@@ -353,6 +366,7 @@ def build_scene(scenario: Scenario, dtype=None, num_vertices: int | None = None,
         lengths=jnp.asarray(scenario.lengths, dtype),
         base=jnp.asarray(scenario.base, dtype),
         radius=jnp.asarray(scenario.link_radius, dtype),
+        joint_limits=None if scenario.joint_limits is None else jnp.asarray(scenario.joint_limits, dtype),
     )
     obstacles = Obstacles(jnp.asarray(vertices, dtype), jnp.asarray(velocity, dtype), jnp.asarray(active))
     return Scene(

@@ -135,4 +135,8 @@ def posture_step(
     motion = (next_target - target) + params.tracking_gain * (target - x_e)
     z = z_fn(arm, theta, vertices, active, motion, params)
     step = resolve_rates(jacobian(arm, theta), motion, z, params)
+    if arm.joint_limits is not None:
+        # No joint ever leaves its range: the step is cut at the limit (the end-effector then
+        # lags, and the closed loop recovers it once the posture allows).
+        step = jnp.clip(theta + step, arm.joint_limits[:, 0], arm.joint_limits[:, 1]) - theta
     return theta + step, StepInfo(z=z, joint_step=step, end_effector_motion=motion)

@@ -21,11 +21,14 @@ class PlanarArm:
       lengths: (n,) link lengths l_1 … l_n, base to end-effector.
       base: (2,) position H_1 of the first joint, fixed.
       radius: () link radius; links are capsules, so obstacles are grown by it (Sect. 4).
+      joint_limits: (n, 2) lower and upper bound of each relative joint angle θ_i [rad], or
+        None for none (the paper's simulations; end of Sect. 4 for the method).
     """
 
     lengths: jax.Array
     base: jax.Array
     radius: jax.Array = 0.0  # type: ignore[assignment]
+    joint_limits: jax.Array | None = None
 
     @property
     def num_links(self) -> int:

@@ -158,20 +158,35 @@ def desired_rotations(
     O = link_vectors(arm, theta)
     rotation_step = jnp.broadcast_to(params.rotation_step, (n,))
 
-    def backward(motion, link):
+    # Joint i+1 (between links i and i+1) and its limits, for i = 3 … n; link n has none.
+    theta_next = jnp.concatenate([theta[3:], jnp.zeros((1,), theta.dtype)])
+    if arm.joint_limits is None:
+        lower = jnp.full((n - 2,), -jnp.inf, theta.dtype)
+        upper = jnp.full((n - 2,), jnp.inf, theta.dtype)
+    else:
+        lower = jnp.concatenate([arm.joint_limits[3:, 0], jnp.full((1,), -jnp.inf, theta.dtype)])
+        upper = jnp.concatenate([arm.joint_limits[3:, 1], jnp.full((1,), jnp.inf, theta.dtype)])
+
+    def backward(carry, link):
         # One link of the backward pass, i = n … 3 (Eqs. 4–6, 20–22).
-        distal, orientation, step = link
+        motion, next_rotation = carry
+        distal, orientation, step, joint, low, high = link
         pivot = distal + motion  # H_{i+1} + ẋ_{i+1}
         angles, d = escape_angles(
             pivot, orientation, vertices, active, arm.radius, params.safe_distance, step
         )
         rotation = compromise(angles)  # Eq. (21)
+        # End of Sect. 4: Δθ̃_i pruned so that joint i+1, θ_{i+1} + Δθ̃_{i+1} - Δθ̃_i, stays in its range.
+        rotation = jnp.clip(rotation, joint + next_rotation - high, joint + next_rotation - low)
         desired = _rotate(orientation, rotation)  # Eq. (22)
         motion = motion + (orientation - desired)  # Eqs. (4), (6): ẋ_i = ẋ_{i+1} + r_i
-        return motion, (rotation, jnp.min(d))
+        return (motion, rotation), (rotation, jnp.min(d))
 
-    motion3, (rotations, closest) = jax.lax.scan(
-        backward, end_effector_motion, (H[3:], O[2:], rotation_step[2:]), reverse=True
+    (motion3, _), (rotations, closest) = jax.lax.scan(
+        backward,
+        (end_effector_motion, jnp.zeros((), theta.dtype)),
+        (H[3:], O[2:], rotation_step[2:], theta_next, lower, upper),
+        reverse=True,
     )
     # Links 1 and 2 close the chain so the base stays put (Sect. 3).
     phi = absolute_angles(theta)

@@ -38,12 +38,14 @@ class Summary(NamedTuple):
       max_tracking_error: largest ‖x_e - target‖ [length].
       first_contact_step: first step with clearance ≤ 0, or -1 when there is none.
       max_joint_speed: largest |Δθ_i| / dt [rad/s].
+      first_unreachable_step: first step whose target lies beyond the arm's reach, or -1.
     """
 
     min_clearance: jax.Array
     max_tracking_error: jax.Array
     first_contact_step: jax.Array
     max_joint_speed: jax.Array
+    first_unreachable_step: jax.Array = -1  # type: ignore[assignment]
 
 
 class Trajectory(NamedTuple):
@@ -93,7 +95,7 @@ def rollout(
     obstacles = scene.obstacles
     c0, e0 = _measure(scene, scene.theta0, jnp.asarray(0))
     first0 = jnp.where(c0 <= 0, 0, -1)
-    start = Summary(c0, e0, first0, jnp.zeros((), c0.dtype))
+    start = Summary(c0, e0, first0, jnp.zeros((), c0.dtype), jnp.asarray(-1))
 
     def step(carry, k):
         theta, summary = carry
@@ -116,6 +118,9 @@ def rollout(
 
     steps = jnp.arange(scene.num_steps)
     (_, summary), record = jax.lax.scan(step, (scene.theta0, start), steps)
+    reach = jnp.sum(scene.arm.lengths)
+    beyond = jnp.sum((scene.targets - scene.arm.base[None, :]) ** 2, axis=-1) > reach**2
+    summary = summary._replace(first_unreachable_step=jnp.where(jnp.any(beyond), jnp.argmax(beyond), -1))
     if not keep_trajectory:
         return summary, None
     theta, c, e, z_norm, speed = record

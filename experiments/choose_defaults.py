@@ -59,9 +59,18 @@ def main() -> None:
     best = max(rows, key=lambda r: (round(r["overall"], 6), -abs(r["null_space_gain"] - 1) - abs(r["tracking_gain"] - 1)))
     current = {k: (math.degrees(params_module.DEFAULTS["max_joint_step"]) if k == "max_joint_step_deg" else params_module.DEFAULTS[k]) for k in names}
     print("best:", {k: best[k] for k in names}, f"overall success {best['overall']:.3f}")
+    baseline = {}
+    for (family, n), scenes in sets.items():
+        p = config.build_params(scenes[0].with_controller(**{k: best[k] for k in names}))
+        summary, _ = batch.batch_rollout(stacked[(family, n)], p, scene_axes=0, params_axes=None, method="pseudoinverse")
+        ok = (summary.first_contact_step < 0) & (summary.max_tracking_error <= 1e-3 * np.array([s.reach for s in scenes]))
+        baseline.setdefault(family, []).append(ok)
+    baseline = {f: float(np.mean(np.concatenate(v))) for f, v in baseline.items()}
+    print("plain pseudoinverse (z = 0) with the same gains:", " ".join(f"{f} {v:.3f}" for f, v in baseline.items()),
+          f"overall {np.mean(list(baseline.values())):.3f}")
     print("package defaults:", current)
     Path("runs").mkdir(exist_ok=True)
-    Path("runs/choose_defaults.json").write_text(json.dumps({"scenes_per_set": args.scenes, "steps": args.steps, "links": LINKS, "rows": rows, "best": best}, indent=1))
+    Path("runs/choose_defaults.json").write_text(json.dumps({"scenes_per_set": args.scenes, "steps": args.steps, "links": LINKS, "rows": rows, "best": best, "pseudoinverse": baseline}, indent=1))
     print(f"wall time {time.perf_counter() - start:.0f} s")
 
 

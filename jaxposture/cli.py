@@ -139,6 +139,29 @@ def _cmd_bench(args: argparse.Namespace) -> int:
     return 0
 
 
+def _cmd_compare(args: argparse.Namespace) -> int:
+    import json
+
+    from . import compare, runner, suite
+
+    families = tuple(args.family) if args.family else suite.FAMILIES
+    for f in families:
+        if f not in suite.FAMILIES:
+            raise config.ConfigError(f"--family: unknown family {f!r} (valid: {', '.join(suite.FAMILIES)})")
+    rows = compare.compare(families, args.scenes, args.links, args.steps, progress=_progress)
+    table = compare.markdown(rows)
+    out = Path(args.out) if args.out else Path("runs") / "compare"
+
+    def write(folder: Path) -> None:
+        (folder / "compare.md").write_text(table)
+        (folder / "compare.json").write_text(json.dumps(rows, indent=1) + "\n")
+
+    runner.write_atomically(out, write)
+    print(table, end="")
+    print(f"wrote {out}/")
+    return 0
+
+
 def jax_device() -> str:
     import jax
 
@@ -176,6 +199,14 @@ def build_parser() -> argparse.ArgumentParser:
     be.add_argument("--figure", help="also draw throughput against batch size into this PNG")
     be.add_argument("--json", action="store_true", help="print one JSON object as the last line")
     be.set_defaults(func=_cmd_bench)
+
+    co = sub.add_parser("compare", help="every null-space method on the random scene suite, batched")
+    co.add_argument("--family", action="append", help="clutter, corridor or crossing (repeatable; default: all)")
+    co.add_argument("--scenes", type=int, default=100, help="scenes per family (default 100)")
+    co.add_argument("--links", type=int, default=10, help="links per arm (default 10)")
+    co.add_argument("--steps", type=int, default=400, help="control steps per scene (default 400)")
+    co.add_argument("--out", help="output folder (default: runs/compare)")
+    co.set_defaults(func=_cmd_compare)
     return parser
 
 

@@ -16,6 +16,7 @@ import jax.numpy as jnp
 
 from .kinematics import PlanarArm, end_effector, jacobian
 from .params import ControllerParams
+from . import baselines
 from .posture import posture_velocity
 
 # A method computes z, the joint velocity to project into the null space, from
@@ -31,6 +32,8 @@ def _zero_velocity(arm, theta, vertices, active, end_effector_motion, params):
 METHODS: dict[str, NullSpaceMethod] = {
     "posture": posture_velocity,  # the paper: Eqs. 4–22
     "pseudoinverse": _zero_velocity,  # z = 0: tracking only, no avoidance
+    "potential-field": baselines.potential_field_velocity,  # gradient projection (ref. 14)
+    "maciejewski-klein": baselines.maciejewski_klein_velocity,  # task priority (ref. 21)
 }
 
 

@@ -133,6 +133,10 @@ def loss(
     return jnp.mean(per_scene(scenes, params, target_distance, weights, method))
 
 
+# Compiled once per shape and dtype, shared by every call of :func:`tune`.
+loss_and_grad = jax.jit(jax.value_and_grad(loss), static_argnames=("weights", "method"))
+
+
 def truncate(scenes: Scene, steps: int | None) -> Scene:
     """Scenes cut to their first ``steps`` control steps (None: unchanged)."""
     if steps is None or steps >= scenes.num_steps:
@@ -173,7 +177,6 @@ def tune(
 ) -> TuneResult:
     """``iterations`` optimiser steps on :func:`loss` over ``scenes`` from ``base``."""
     target = base.safe_distance
-    value_and_grad = jax.jit(jax.value_and_grad(loss), static_argnames=("weights", "method"))
 
     @jax.jit
     def update(raw, state, grad):
@@ -185,7 +188,7 @@ def tune(
     losses, history = [], []
     start = time.perf_counter()
     for i in range(iterations + 1):
-        value, grad = value_and_grad(raw, scenes, base, target, weights, method)
+        value, grad = loss_and_grad(raw, scenes, base, target, weights, method)
         if not np.isfinite(float(value)) or not all(np.isfinite(np.asarray(g)).all() for g in grad):
             raise FloatingPointError(f"tune: non-finite loss or gradient at iteration {i}")
         losses.append(float(value))
@@ -222,11 +225,15 @@ def plot_loss(path, losses: list[float], title: str) -> None:
     """Loss against iteration, one PNG at ``path`` (Agg canvas, no pyplot)."""
     from matplotlib.backends.backend_agg import FigureCanvasAgg
     from matplotlib.figure import Figure
+    from matplotlib.ticker import MaxNLocator
 
     fig = Figure(figsize=(6.0, 3.6))
     FigureCanvasAgg(fig)
     ax = fig.add_subplot()
-    ax.plot(np.arange(len(losses)), losses, marker="o", markersize=3)
+    ax.plot(np.arange(len(losses)), losses, marker="o", markersize=3, label="loss of the current parameters")
+    ax.axhline(losses[0], color="0.5", linestyle="--", linewidth=1, label="defaults (iteration 0)")
+    ax.xaxis.set_major_locator(MaxNLocator(integer=True))
+    ax.legend(fontsize=8)
     ax.set_xlabel("iteration")
     ax.set_ylabel("training loss [1]")
     ax.set_title(title, fontsize=9)
@@ -302,7 +309,7 @@ def run_tune(
         (folder / "history.json").write_text(json.dumps(history, indent=2) + "\n")
         plot_loss(folder / "loss.png", result.loss,
                   f"{scenario.name}: training loss falls as {optimizer_name} tunes the gains "
-                  f"({len(train)} scene(s), {batch.num_steps} steps)")
+                  f"({len(train)} scene{'s' if len(train) > 1 else ''}, {batch.num_steps} steps)")
 
     write_atomically(Path(out), write)
     return {"before": before, "after": after, "defaults": file_values(base), "tuned": tuned_values,

@@ -11,7 +11,7 @@ import pytest
 from jaxposture import config, suite, tune
 from jaxposture.kinematics import joint_positions
 from jaxposture.rollout import clearance
-from jaxposture.suite import stack_scenes
+from jaxposture.batch import stack
 
 STEPS = 20
 
@@ -23,12 +23,19 @@ def _tiny(seed=0, safe_distance=1.5):
 
 
 def _problem(scenarios):
+    """Two scenes, float64, padded to one shape so that every test reuses one compiled gradient."""
+    assert len(scenarios) == 2
     base = config.build_params(scenarios[0], jnp.float64)
-    return stack_scenes(scenarios, jnp.float64), base
+    scenes = [config.build_scene(s, jnp.float64, num_vertices=8, num_polygons=2) for s in scenarios]
+    return stack(scenes), base
 
 
-_value_and_grad = jax.jit(jax.value_and_grad(tune.loss))
-_loss = jax.jit(tune.loss)
+def _value_and_grad(raw, scenes, base, target):
+    return tune.loss_and_grad(raw, scenes, base, target, tune.Weights(), "posture")  # as tune.tune calls it
+
+
+def _loss(*args):
+    return _value_and_grad(*args)[0]  # the same compiled program: no second compile
 
 
 def test_raw_round_trip():
@@ -79,12 +86,12 @@ def _with_square(scenario, gap):
     return dataclasses.replace(scenario, obstacles=(config.Polygon(square, np.zeros(2)),))
 
 
-@pytest.mark.parametrize("gap", [0.0, -0.05])
-def test_gradient_finite_at_contact(gap):
-    s = _with_square(_tiny(0), gap)
-    scenes, base = _problem([s])
-    c0 = clearance(jax.tree.map(lambda x: x[0], scenes).arm, scenes.theta0[0], scenes.obstacles.vertices[0], scenes.obstacles.active[0])
-    assert float(c0) == pytest.approx(gap, abs=1e-9)  # the link really touches / penetrates
+def test_gradient_finite_at_contact():
+    gaps = [0.0, -0.05]  # link 3 exactly touching a square, and 0.05 inside another
+    scenes, base = _problem([_with_square(_tiny(0), gap) for gap in gaps])
+    for i, gap in enumerate(gaps):
+        c0 = clearance(jax.tree.map(lambda x: x[i], scenes.arm), scenes.theta0[i], scenes.obstacles.vertices[i], scenes.obstacles.active[i])
+        assert float(c0) == pytest.approx(gap, abs=1e-9)  # the link really touches / penetrates
     value, grad = _value_and_grad(tune.to_raw(base), scenes, base, base.safe_distance)
     assert np.isfinite(float(value))
     assert all(np.isfinite(float(g)) for g in grad)
@@ -93,7 +100,7 @@ def test_gradient_finite_at_contact(gap):
 def test_run_tune_writes_outputs(tmp_path):
     s = _tiny(0)
     out = tmp_path / "tuned"
-    report = tune.run_tune(s, out, family="clutter", scenes=4, iterations=2)
+    report = tune.run_tune(s, out, iterations=2)  # trains on s, evaluates on 4 clutter scenes
     assert {p.name for p in out.iterdir()} == {"tuned.toml", "history.json", "loss.png"}
     import json
 

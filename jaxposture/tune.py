@@ -145,7 +145,8 @@ def truncate(scenes: Scene, steps: int | None) -> Scene:
 
 
 class TuneResult(NamedTuple):
-    params: ControllerParams  # the tuned parameters
+    params: ControllerParams  # the iterate with the lowest training loss (iteration 0: defaults)
+    best_iteration: int
     loss: list[float]  # loss before each iteration's update, then the final loss
     history: list[dict[str, float]]  # file-unit controller values, one entry per loss entry
     wall_s: float
@@ -175,7 +176,11 @@ def tune(
     weights: Weights = Weights(), method: str = "posture",
     progress: Callable[[int, float, dict[str, float]], None] | None = None,
 ) -> TuneResult:
-    """``iterations`` optimiser steps on :func:`loss` over ``scenes`` from ``base``."""
+    """``iterations`` optimiser steps on :func:`loss` over ``scenes`` from ``base``.
+
+    The loss is not convex (the controller switches branches), so an adam step can make it
+    worse; the result keeps the iterate of lowest training loss, which may be ``base`` itself.
+    """
     target = base.safe_distance
 
     @jax.jit
@@ -186,18 +191,21 @@ def tune(
     raw = to_raw(base)
     state = opt.init(raw)
     losses, history = [], []
+    best, best_raw = 0, raw
     start = time.perf_counter()
     for i in range(iterations + 1):
         value, grad = loss_and_grad(raw, scenes, base, target, weights, method)
         if not np.isfinite(float(value)) or not all(np.isfinite(np.asarray(g)).all() for g in grad):
             raise FloatingPointError(f"tune: non-finite loss or gradient at iteration {i}")
         losses.append(float(value))
+        if losses[-1] < losses[best]:
+            best, best_raw = i, raw
         history.append(file_values(from_raw(raw, base)))
         if progress is not None:
             progress(i, float(value), history[-1])
         if i < iterations:
             raw, state = update(raw, state, grad)
-    return TuneResult(from_raw(raw, base), losses, history, time.perf_counter() - start)
+    return TuneResult(from_raw(best_raw, base), best, losses, history, time.perf_counter() - start)
 
 
 def evaluate(scenarios: list[config.Scenario], params: ControllerParams, method: str = "posture") -> dict[str, float]:
@@ -295,7 +303,8 @@ def run_tune(
         progress(f"iteration {i:>3}/{iterations}: loss {value:.5g}  ({shown})")
 
     result = tune(batch, base, iterations, optimizer(optimizer_name, learning_rate), weights, method, report)
-    progress(f"tuned in {result.wall_s:.1f} s (compile included); evaluating on {held_out}")
+    progress(f"tuned in {result.wall_s:.1f} s (compile included); keeping iteration {result.best_iteration} "
+             f"(lowest training loss); evaluating on {held_out}")
     before = evaluate(test, base, method)
     after = evaluate(test, result.params, method)
     tuned_values = file_values(result.params)
@@ -305,6 +314,7 @@ def run_tune(
         (folder / "tuned.toml").write_text(suite.to_toml(tuned_scenario))
         history = {"loss": result.loss, "params": result.history, "weights": weights._asdict(),
                    "train_scenes": [s.name for s in train], "train_steps": batch.num_steps,
+                   "best_iteration": result.best_iteration,
                    "held_out": {"scenes": [s.name for s in test], "defaults": before, "tuned": after}}
         (folder / "history.json").write_text(json.dumps(history, indent=2) + "\n")
         plot_loss(folder / "loss.png", result.loss,
@@ -313,4 +323,5 @@ def run_tune(
 
     write_atomically(Path(out), write)
     return {"before": before, "after": after, "defaults": file_values(base), "tuned": tuned_values,
-            "held_out": held_out, "wall_s": result.wall_s, "loss": result.loss}
+            "held_out": held_out, "wall_s": result.wall_s, "loss": result.loss,
+            "best_iteration": result.best_iteration}

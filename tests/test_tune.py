@@ -69,6 +69,7 @@ def test_loss_decreases_with_adam():
     result = tune.tune(scenes, base, 10, tune.optimizer("adam", 0.05))
     assert len(result.loss) == 11
     assert result.loss[-1] < result.loss[0]
+    assert result.loss[result.best_iteration] == min(result.loss)
     assert result.params.safe_distance > 0 and 0 < result.params.tracking_gain < 2
 
 

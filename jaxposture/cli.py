@@ -98,6 +98,30 @@ def _cmd_sweep(args: argparse.Namespace) -> int:
     return 0
 
 
+def _cmd_tune(args: argparse.Namespace) -> int:
+    from . import tune
+
+    scenario = config.load(args.config)
+    out = Path(args.out) if args.out else Path("runs") / f"{scenario.name or 'scenario'}_tune"
+    report = tune.run_tune(
+        scenario, out, family=args.family, scenes=args.scenes, iterations=args.iterations,
+        learning_rate=args.learning_rate, optimizer_name=args.optimizer, train_steps=args.train_steps,
+        seed=args.seed, progress=_progress,
+    )
+    loss = report["loss"]
+    best = report["best_iteration"]
+    print(f"{scenario.name}: training loss {loss[0]:.4g} (defaults) → {loss[best]:.4g} at iteration {best} of {len(loss) - 1}, kept ({report['wall_s']:.1f} s, compile included)")
+    print(f"  {'parameter':<20} {'default':>10} {'tuned':>10}")
+    for key, value in report["defaults"].items():
+        print(f"  {key:<20} {value:>10.4g} {report['tuned'][key]:>10.4g}")
+    print(f"  on {report['held_out']}:")
+    print(f"  {'metric':<20} {'default':>10} {'tuned':>10}")
+    for key in ("success_rate", "collision_free_rate", "min_clearance", "rms_tracking_error"):
+        print(f"  {key:<20} {report['before'][key]:>10.4g} {report['after'][key]:>10.4g}")
+    print(f"  wrote {out}/ (tuned.toml, history.json, loss.png)")
+    return 0
+
+
 def _cmd_bench(args: argparse.Namespace) -> int:
     import json
 
@@ -199,6 +223,18 @@ def build_parser() -> argparse.ArgumentParser:
     be.add_argument("--figure", help="also draw throughput against batch size into this PNG")
     be.add_argument("--json", action="store_true", help="print one JSON object as the last line")
     be.set_defaults(func=_cmd_bench)
+
+    tu = sub.add_parser("tune", help="tune the controller's gains by gradient descent through episodes (optax)")
+    tu.add_argument("config", help="scenario TOML: its arm, and the scene trained on without --family")
+    tu.add_argument("--family", help="train on suite scenes of this family instead (75/25 train/test split)")
+    tu.add_argument("--scenes", type=int, default=8, help="suite scenes with --family, train and test (default 8)")
+    tu.add_argument("--iterations", type=int, default=20, help="optimiser steps (default 20)")
+    tu.add_argument("--learning-rate", type=float, default=0.05, help="learning rate (default 0.05)")
+    tu.add_argument("--optimizer", default="adam", help="an optax optimiser by name (default adam)")
+    tu.add_argument("--train-steps", type=int, help="cut training episodes to this many steps (default: whole)")
+    tu.add_argument("--seed", type=int, default=0, help="first suite seed (default 0)")
+    tu.add_argument("--out", help="output folder (default: runs/<scenario name>_tune)")
+    tu.set_defaults(func=_cmd_tune)
 
     co = sub.add_parser("compare", help="every null-space method on the random scene suite, batched")
     co.add_argument("--family", action="append", help="clutter, corridor or crossing (repeatable; default: all)")

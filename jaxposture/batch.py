@@ -111,7 +111,7 @@ def _take(tree: Any, axes: Any, start: int, size: int, total: int) -> Any:
     """Rows start … start+size of the batched leaves, padded by repeating the last row."""
     index = np.minimum(np.arange(start, start + size), total - 1)
     return jax.tree.map(
-        lambda ax, x: x if ax is None else jnp.asarray(x)[index],
+        lambda ax, x: x if ax is None or x is None else jnp.asarray(x)[index],
         _full_axes(axes, tree), tree, is_leaf=_is_none,
     )
 
@@ -122,6 +122,8 @@ def _place(tree: Any, axes: Any, mesh: Mesh | None) -> Any:
         return tree
 
     def put(ax, x):
+        if x is None:  # an absent optional field (e.g. no joint limits)
+            return None
         x = np.asarray(x)
         spec = PartitionSpec() if ax is None else PartitionSpec(BATCH_AXIS)
         sharding = NamedSharding(mesh, spec)

@@ -74,6 +74,18 @@ def _measure(scene: Scene, theta: jax.Array, k: jax.Array) -> tuple[jax.Array, j
     return c, e
 
 
+def advance(scene: Scene, params: ControllerParams, method: str, theta: jax.Array, k: jax.Array):
+    """Control step k of an episode: θ_k → θ_{k+1}, with the step's info and the clearance and
+    tracking error of θ_{k+1} (against the obstacles at (k+1)·dt). Shared by rollouts and losses."""
+    obstacles = scene.obstacles
+    theta_next, info = posture_step(
+        scene.arm, obstacles.at(k * scene.dt), obstacles.active, theta,
+        scene.targets[k], scene.targets[k + 1], params, method,
+    )  # fmt: skip
+    c, e = _measure(scene, theta_next, k + 1)
+    return theta_next, info, c, e
+
+
 def rollout(
     scene: Scene,
     params: ControllerParams,
@@ -92,19 +104,13 @@ def rollout(
     Returns:
       (summary, trajectory), trajectory None when ``keep_trajectory`` is False.
     """
-    obstacles = scene.obstacles
     c0, e0 = _measure(scene, scene.theta0, jnp.asarray(0))
     first0 = jnp.where(c0 <= 0, 0, -1)
     start = Summary(c0, e0, first0, jnp.zeros((), c0.dtype), jnp.asarray(-1))
 
     def step(carry, k):
         theta, summary = carry
-        vertices = obstacles.at(k * scene.dt)
-        theta_next, info = posture_step(
-            scene.arm, vertices, obstacles.active, theta,
-            scene.targets[k], scene.targets[k + 1], params, method,
-        )  # fmt: skip
-        c, e = _measure(scene, theta_next, k + 1)
+        theta_next, info, c, e = advance(scene, params, method, theta, k)
         speed = jnp.max(jnp.abs(info.joint_step)) / scene.dt
         first = jnp.where((summary.first_contact_step < 0) & (c <= 0), k + 1, summary.first_contact_step)
         summary = Summary(
@@ -112,6 +118,7 @@ def rollout(
             jnp.maximum(summary.max_tracking_error, e),
             first,
             jnp.maximum(summary.max_joint_speed, speed),
+            summary.first_unreachable_step,
         )
         record = (theta_next, c, e, jnp.sqrt(jnp.sum(info.z**2)), speed) if keep_trajectory else None
         return (theta_next, summary), record

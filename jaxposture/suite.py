@@ -7,8 +7,6 @@ family call, of equal padded shape, so a whole family batches into one program.
 
 from __future__ import annotations
 
-import math
-
 import numpy as np
 
 from . import config

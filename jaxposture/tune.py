@@ -34,9 +34,8 @@ import optax
 
 from . import config
 from .batch import batch_rollout
-from .control import posture_step
 from .params import ControllerParams
-from .rollout import _measure
+from .rollout import advance
 from .scene import Scene
 
 TUNED = ("safe_distance", "rotation_step", "null_space_gain", "tracking_gain", "damping")
@@ -93,7 +92,6 @@ def episode_loss(
     method: str = "posture",
 ) -> jax.Array:
     """() the loss of one episode (module docstring); target_distance is d* [length]."""
-    obstacles = scene.obstacles
     n = scene.theta0.shape[-1]
     reach = jnp.sum(scene.arm.lengths)
     beta = weights.sharpness
@@ -105,12 +103,7 @@ def episode_loss(
     @jax.checkpoint
     def step(carry, k):
         theta, total = carry
-        vertices = obstacles.at(k * scene.dt)
-        theta_next, info = posture_step(
-            scene.arm, vertices, obstacles.active, theta,
-            scene.targets[k], scene.targets[k + 1], params, method,
-        )  # fmt: skip
-        c, e = _measure(scene, theta_next, k + 1)
+        theta_next, info, c, e = advance(scene, params, method, theta, k)
         term = (
             weights.clearance * barrier(c)
             + weights.tracking * (e / (1e-3 * reach)) ** 2

@@ -4,7 +4,6 @@ Refusals are built by mutating the parsed Fig. 6 scene (a known-good dict) so th
 thing is wrong; each must raise ConfigError with a one-line message that names the key.
 """
 
-import copy
 import math
 import re
 import tomllib

@@ -365,7 +365,7 @@ REFUSALS = [
     pytest.param(_set("path", "steps", -5), "path.steps", "between 1 and", id="negative-steps"),
     pytest.param(_set("path", "steps", 0), "path.steps", "between 1 and", id="zero-steps"),
     # unknown method: the valid ones listed
-    pytest.param(_set("controller", "method", "rrt"), "controller.method", "posture, pseudoinverse", id="unknown-method"),
+    pytest.param(_set("controller", "method", "rrt"), "controller.method", "maciejewski-klein, posture, potential-field, pseudoinverse", id="unknown-method"),
     # polygons
     pytest.param(_set("obstacles", 0, "vertices", [[3.5, 3.9], [10.5, 3.9], [7.0, 4.6], [10.0, 5.5], [4.0, 5.5]]),
                  "obstacles[0].vertices", "split it into convex pieces", id="non-convex"),

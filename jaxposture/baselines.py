@@ -53,8 +53,6 @@ def maciejewski_klein_velocity(arm, theta, vertices, active, end_effector_motion
     ẋ_o = Δω · d_s · (1 - d/d_s)² · n̂ away from the obstacle (full strength inside it), for the
     globally closest link point within d_s; J_o is the Jacobian of that point (ref. 21).
     """
-    from .control import pseudoinverse
-
     n = theta.shape[0]
     H = joint_positions(arm, theta)
     terms = jax.vmap(jax.vmap(escape_terms, in_axes=(None, None, 0)), in_axes=(0, 0, None))
@@ -68,9 +66,18 @@ def maciejewski_klein_velocity(arm, theta, vertices, active, end_effector_motion
     lever = point[None, :] - H[:-1]  # (n, 2): joint j to the point
     moves = jnp.arange(n) <= link  # joints beyond the link do not move the point
     J_o = jnp.where(moves[None, :], jnp.stack([-lever[:, 1], lever[:, 0]]), 0.0)  # (2, n)
-    J = jacobian(arm, theta)
+    return escape_in_null_space(jacobian(arm, theta), J_o, closest, normal, end_effector_motion, params)
+
+
+def escape_in_null_space(J: jax.Array, J_o: jax.Array, closest: jax.Array, normal: jax.Array,
+                         end_effector_motion: jax.Array, params: ControllerParams) -> jax.Array:
+    """Maciejewski–Klein's z: (m,) from the end-effector Jacobian J: (w, m), the closest point's
+    Jacobian J_o: (w, m), its clearance () and unit escape direction (w,); zero beyond d_s."""
+    from .control import pseudoinverse
+
+    m = J.shape[1]
     J_pinv = pseudoinverse(J, params.damping, params.singular_threshold)
-    null = jnp.eye(n, dtype=theta.dtype) - J_pinv @ J
+    null = jnp.eye(m, dtype=J.dtype) - J_pinv @ J
     ratio = jnp.clip(closest / params.safe_distance, 0.0, 1.0)
     speed = params.rotation_step * params.safe_distance * (1.0 - ratio) ** 2
     escape = speed * normal

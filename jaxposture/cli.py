@@ -169,10 +169,11 @@ def _cmd_compare(args: argparse.Namespace) -> int:
     from . import compare, runner, suite
     from .control import METHODS
 
-    families = tuple(args.family) if args.family else suite.FAMILIES
+    known = suite.FAMILIES + suite.SPATIAL_FAMILIES
+    families = tuple(args.family) if args.family else (suite.SPATIAL_FAMILIES if args.dimension == 3 else suite.FAMILIES)
     for f in families:
-        if f not in suite.FAMILIES:
-            raise config.ConfigError(f"--family: unknown family {f!r} (valid: {', '.join(suite.FAMILIES)})")
+        if f not in known:
+            raise config.ConfigError(f"--family: unknown family {f!r} (valid: {', '.join(known)})")
     seed = compare.SEED if args.seed is None else args.seed
     methods = tuple(args.method) if args.method else None
     for m in methods or ():
@@ -206,9 +207,15 @@ def _cmd_compare(args: argparse.Namespace) -> int:
                 m = result.metrics
                 verdict = "collision-free" if m["collision_free"] else f"contact at step {m['first_contact_step']}"
                 a = result.arrays
-                plotting.plot_snapshots(folder / f"defeat_{family}_{method}.png", a["joints"], a["obstacles"], a["active"],
-                                        a["target"], link_radius=m["link_radius"] or None,
-                                        title=f"{scenario.name}, {method}: {verdict}, max tracking error {m['max_tracking_error']:.1e}")
+                title = f"{scenario.name}, {method}: {verdict}, max tracking error {m['max_tracking_error']:.1e}"
+                figure = folder / f"defeat_{family}_{method}.png"
+                if scenario.dimension == 3:
+                    from . import plotting3d
+
+                    plotting3d.plot_snapshots(figure, a["joints"], a["obstacles"], a["active"], a["target"], title=title)
+                else:
+                    plotting.plot_snapshots(figure, a["joints"], a["obstacles"], a["active"], a["target"],
+                                            link_radius=m["link_radius"] or None, title=title)
 
     runner.write_atomically(out, write)
     print(table, end="")
@@ -280,7 +287,11 @@ def build_parser() -> argparse.ArgumentParser:
     tu.set_defaults(func=_cmd_tune)
 
     co = sub.add_parser("compare", help="every null-space method on the random scene suite, batched")
-    co.add_argument("--family", action="append", help="clutter, corridor or crossing (repeatable; default: all)")
+    co.add_argument("--family", action="append",
+                    help="clutter, corridor, crossing, or the 3-D clutter3d, corridor3d, crossing3d "
+                         "(repeatable; default: every family of --dimension)")
+    co.add_argument("--dimension", type=int, choices=(2, 3), default=2,
+                    help="without --family: the planar families (2, default) or the 3-D ones (3)")
     co.add_argument("--scenes", type=int, default=100, help="scenes per family (default 100)")
     co.add_argument("--links", type=int, default=10, help="links per arm (default 10)")
     co.add_argument("--steps", type=int, default=400, help="control steps per scene (default 400)")

@@ -140,10 +140,12 @@ def parse_spatial(data: dict, name: str = "") -> SpatialScenario:
 
 
 def build_scene(
-    scenario: SpatialScenario, dtype=jnp.float32, num_vertices: int | None = None, num_polygons: int | None = None
+    scenario: SpatialScenario, dtype=jnp.float32, num_vertices: int | None = None, num_polygons: int | None = None,
+    sizes: tuple[int, int, int, int] | None = None,
 ) -> Scene:
     """The scenario as a :class:`Scene` of a SpatialArm and SpatialObstacles, obstacles padded
-    to at least ``num_vertices`` vertices and ``num_polygons`` slots (extra slots inactive)."""
+    to at least ``num_vertices`` vertices and ``num_polygons`` slots (extra slots inactive), and
+    to ``sizes`` (see :func:`jaxposture.scene3d.spatial_obstacles`) when given."""
     arm = SpatialArm(
         lengths=jnp.asarray(scenario.lengths, dtype),
         base=jnp.asarray(scenario.base, dtype),
@@ -152,7 +154,7 @@ def build_scene(
     )
     obstacles = spatial_obstacles(
         [o.hull for o in scenario.obstacles], [o.velocity for o in scenario.obstacles], dtype,
-        num_vertices or 0, num_polygons or 0,
+        num_vertices or 0, num_polygons or 0, sizes,
     )
     return Scene(
         arm=arm,

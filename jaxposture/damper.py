@@ -164,12 +164,19 @@ def damper_rows(arm: PlanarArm, theta: jax.Array, vertices: jax.Array, active: j
     along_normal = lever_x * ny[:, :, None] - lever_y * nx[:, :, None]
     moves = jnp.arange(n)[None, :] <= jnp.arange(n)[:, None]  # (link i, joint j): j ≤ i
     rows = -jnp.where(moves[:, None, :] & near[:, :, None], along_normal, 0.0)
+    return rows.reshape(-1, n), damper_bounds(d, near, params, stop_fraction).reshape(-1)
+
+
+def damper_bounds(d: jax.Array, near: jax.Array, params: ControllerParams, stop_fraction: float = STOP_FRACTION
+                  ) -> jax.Array:
+    """(n, P) the dampers' right-hand sides ξ_i (d - d_stop) / (d_s - d_stop) for the (n, P)
+    clearances d of the pairs marked ``near``; +inf for the others (see :func:`damper_rows`)."""
+    d_s = params.safe_distance
     stop = stop_fraction * d_s
-    xi = jnp.broadcast_to(params.rotation_step, (n,)) * d_s  # (n,) [length/step]
+    xi = jnp.broadcast_to(params.rotation_step, (d.shape[0],)) * d_s  # (n,) [length/step]
     d_near = jnp.where(near, d, d_s)  # double where: nothing from far or padding pairs
     bound = xi[:, None] * (d_near - stop) / (d_s - stop)
-    upper = jnp.where(near, bound, jnp.inf)
-    return rows.reshape(-1, n), upper.reshape(-1)
+    return jnp.where(near, bound, jnp.inf)
 
 
 def damper_qp(arm: PlanarArm, theta: jax.Array, vertices: jax.Array, active: jax.Array,
@@ -178,36 +185,49 @@ def damper_qp(arm: PlanarArm, theta: jax.Array, vertices: jax.Array, active: jax
               ) -> tuple[jax.Array, ...]:
     """The step's QP as :func:`solve_qp` arguments: (P, q, A, lower, upper, box_lower, box_upper, penalty).
 
+    The :func:`damper_rows` of the planar arm put together by :func:`assemble_qp`.
+    """
+    A_damp, upper_damp = damper_rows(arm, theta, vertices, active, params, stop_fraction)
+    return assemble_qp(A_damp, upper_damp, jacobian(arm, theta), theta, arm.joint_limits, end_effector_motion,
+                       params, tracking_penalty, tracking_weight)
+
+
+def assemble_qp(A_damp: jax.Array, upper_damp: jax.Array, J: jax.Array, theta: jax.Array,
+                joint_limits: jax.Array | None, end_effector_motion: jax.Array, params: ControllerParams,
+                tracking_penalty: float = TRACKING_PENALTY, tracking_weight: float = TRACKING_WEIGHT
+                ) -> tuple[jax.Array, ...]:
+    """The QP of one step from its damper rows (A_damp: (R, m), upper_damp: (R,)) and the
+    end-effector Jacobian J: (w, m), for m joint coordinates theta (m,) with joint_limits (m, 2)
+    or None (planar m = n; spatial m = 2n, theta and limits flattened).
+
     P = I + w JᵀJ, q = -J⁺ẋ_e - w Jᵀẋ_e (the module docstring's cost, constant dropped), with
-    w = tracking_weight · n / ‖J‖²_F, so that w JᵀJ is about tracking_weight times I whatever
-    the arm's size. A: (n·P + 2, n), the :func:`damper_rows` (hard, lower = -inf) then the two
-    rows of J with lower = upper = ẋ_e and penalty μ_k = tracking_penalty / ‖J_k‖: a shortfall δ
-    along axis k costs tracking_penalty [rad] times δ / ‖J_k‖, about the joint motion that would
-    make it up. The box is |Δθ_i| ≤ max_joint_step, narrowed to the joint limits when the arm has
-    them (keeping Δθ = 0 inside).
+    w = tracking_weight · m / ‖J‖²_F, so that w JᵀJ is about tracking_weight times I whatever
+    the arm's size. A: (R + w, m), the damper rows (hard, lower = -inf) then the rows of J with
+    lower = upper = ẋ_e and penalty μ_k = tracking_penalty / ‖J_k‖: a shortfall δ along axis k
+    costs tracking_penalty [rad] times δ / ‖J_k‖, about the joint motion that would make it up.
+    The box is |Δθ_i| ≤ max_joint_step, narrowed to the joint limits when the arm has them
+    (keeping Δθ = 0 inside).
     """
     from .control import pseudoinverse
 
-    n = theta.shape[0]
-    A_damp, upper_damp = damper_rows(arm, theta, vertices, active, params, stop_fraction)
-    low = jnp.full((n,), -params.max_joint_step, theta.dtype)
-    high = jnp.full((n,), params.max_joint_step, theta.dtype)
-    if arm.joint_limits is not None:
-        low = jnp.minimum(jnp.maximum(low, arm.joint_limits[:, 0] - theta), 0.0)
-        high = jnp.maximum(jnp.minimum(high, arm.joint_limits[:, 1] - theta), 0.0)
-    J = jacobian(arm, theta)
+    m = theta.shape[0]
+    low = jnp.full((m,), -params.max_joint_step, theta.dtype)
+    high = jnp.full((m,), params.max_joint_step, theta.dtype)
+    if joint_limits is not None:
+        low = jnp.minimum(jnp.maximum(low, joint_limits[:, 0] - theta), 0.0)
+        high = jnp.maximum(jnp.minimum(high, joint_limits[:, 1] - theta), 0.0)
     reference = pseudoinverse(J, params.damping, params.singular_threshold) @ end_effector_motion
     row_sq = jnp.sum(J**2, axis=1)
     nonzero = row_sq > 0
     row_norm = jnp.where(nonzero, jnp.sqrt(jnp.where(nonzero, row_sq, 1.0)), 1.0)  # double where
     size = jnp.sum(row_sq)
-    w = tracking_weight * n / jnp.where(size > 0, size, 1.0)
+    w = tracking_weight * m / jnp.where(size > 0, size, 1.0)
     no_bound = jnp.full(upper_damp.shape, jnp.inf, theta.dtype)
     A = jnp.concatenate([A_damp, J])
     lower = jnp.concatenate([-no_bound, end_effector_motion])
     upper = jnp.concatenate([upper_damp, end_effector_motion])
     penalty = jnp.concatenate([no_bound, tracking_penalty / row_norm])
-    P = jnp.eye(n, dtype=theta.dtype) + w * J.T @ J
+    P = jnp.eye(m, dtype=theta.dtype) + w * J.T @ J
     q = -reference - w * J.T @ end_effector_motion
     return P, q, A, lower, upper, low, high, penalty
 
@@ -235,9 +255,14 @@ def null_space_velocity(arm: PlanarArm, theta: jax.Array, step: jax.Array, end_e
     k_z ≠ 0. The signature cannot hold a step that gives up tracking: the part of Δθ off the
     end-effector motion is dropped (tracking comes first, as for every method here).
     """
+    return null_space_part(jacobian(arm, theta), step, end_effector_motion, params)
+
+
+def null_space_part(J: jax.Array, step: jax.Array, end_effector_motion: jax.Array, params: ControllerParams
+                    ) -> jax.Array:
+    """z: (m,) of :func:`null_space_velocity` from any Jacobian J: (w, m) and step (m,)."""
     from .control import pseudoinverse
 
-    J = jacobian(arm, theta)
     J_pinv = pseudoinverse(J, params.damping, params.singular_threshold)
     v = step - J_pinv @ end_effector_motion
     null = v - J_pinv @ (J @ v)

@@ -25,6 +25,7 @@ from typing import Any, Callable, NamedTuple
 import jax
 import jax.numpy as jnp
 
+from . import baselines3d
 from .control import resolve_rates
 from .params import ControllerParams
 from .posture import compromise, wrap_angle
@@ -291,6 +292,9 @@ def _zero_velocity(arm, theta, obstacles, active, end_effector_motion, params, d
 METHODS: dict[str, Callable[..., jax.Array]] = {
     "posture": posture_velocity,  # the paper: Eqs. 4–17, 23–25
     "pseudoinverse": _zero_velocity,  # z = 0: tracking only, no avoidance
+    "potential-field": baselines3d.potential_field_velocity,  # gradient projection (ref. 14)
+    "maciejewski-klein": baselines3d.maciejewski_klein_velocity,  # task priority (ref. 21)
+    "velocity-damper": baselines3d.velocity_damper_velocity,  # a QP per step (damper.py)
 }
 
 

@@ -47,12 +47,15 @@ _NOWHERE = np.array(list(np.ndindex(2, 2, 2)), float) + 1e6
 
 
 def spatial_obstacles(
-    hulls, velocities, dtype=jnp.float32, num_vertices: int = 0, num_polyhedra: int = 0
+    hulls, velocities, dtype=jnp.float32, num_vertices: int = 0, num_polyhedra: int = 0,
+    sizes: tuple[int, int, int, int] | None = None,
 ) -> SpatialObstacles:
     """Prepared hulls (host-side :class:`Polyhedron`s) and (P, 3) velocities as a pytree.
 
-    Padded to at least ``num_vertices`` vertices (edges, faces follow the largest hull) and
-    ``num_polyhedra`` slots; extra slots (and a scene without obstacles) get an inactive copy.
+    Padded to at least ``num_vertices`` vertices and ``num_polyhedra`` slots; edges, faces and
+    edge directions follow the largest hull unless ``sizes`` = (vertices, edges, faces,
+    directions) sets their least counts too (as :func:`hull_sizes` gives, to stack scenes).
+    Extra slots (and a scene without obstacles) get an inactive copy.
     """
     hulls = list(hulls)
     velocities = [np.asarray(v, float) for v in velocities]
@@ -61,9 +64,16 @@ def spatial_obstacles(
     slots = max(count, 1, num_polyhedra)
     hulls = hulls + [filler] * (slots - count)
     velocities = velocities + [np.zeros(3)] * (slots - count)
-    padded = pad_polyhedra(hulls, vertex_count=num_vertices)
+    V, E, F, D = sizes or (0, 0, 0, 0)
+    padded = pad_polyhedra(hulls, max(V, num_vertices), E, F, D)
     return SpatialObstacles(
         polyhedra=jax.tree.map(lambda x: jnp.asarray(x, dtype), padded),
         velocity=jnp.asarray(np.stack(velocities), dtype),
         active=jnp.asarray(np.arange(slots) < count),
     )
+
+
+def hull_sizes(hulls) -> tuple[int, int, int, int]:
+    """(vertices, edges, faces, edge directions): the largest counts over prepared hulls."""
+    counts = [(len(h.vertices), len(h.edges), len(h.normals), len(h.edge_directions)) for h in hulls]
+    return tuple(max(c) for c in zip(*counts)) if counts else (0, 0, 0, 0)

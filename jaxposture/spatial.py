@@ -88,22 +88,27 @@ def end_effector(arm: SpatialArm, theta: jax.Array) -> jax.Array:
     return arm.base + jnp.sum(link_vectors(arm, theta), axis=0)
 
 
+def joint_axes(theta: jax.Array) -> jax.Array:
+    """(n, 2, 3) the world-frame axes about which θ_j1 and θ_j2 turn the links from j on (Eq. 15):
+    w_j = R̃_{j-1} ẑ and k_j = R̃_{j-1} R_z(θ_j1) ŷ, for theta: (n, 2) [rad]."""
+    R = frames(theta)
+    parents = jnp.concatenate([jnp.eye(3, dtype=R.dtype)[None], R[:-1]], axis=0)  # R̃_{j-1}
+    c, s = jnp.cos(theta[:, 0]), jnp.sin(theta[:, 0])
+    k = -s[:, None] * parents[:, :, 0] + c[:, None] * parents[:, :, 1]  # R̃_{j-1} [-sin, cos, 0]
+    return jnp.stack([parents[:, :, 2], k], axis=1)
+
+
 def jacobian(arm: SpatialArm, theta: jax.Array) -> jax.Array:
     """J: (3, 2n) end-effector Jacobian ∂x_e/∂θ in closed form (Eqs. 2, 15).
 
-    Joint j turns every link from j on. By Eq. (15), θ_j1 turns them about w_j = R̃_{j-1} ẑ and
-    θ_j2 about k_j = R̃_{j-1} R_z(θ_j1) ŷ (both in the world frame), so the columns are
-    w_j × (x_e - H_j) and k_j × (x_e - H_j), ordered as theta.reshape(-1).
+    Joint j turns every link from j on, θ_j1 about w_j and θ_j2 about k_j (:func:`joint_axes`),
+    so the columns are w_j × (x_e - H_j) and k_j × (x_e - H_j), ordered as theta.reshape(-1).
     """
     n = arm.num_links
-    R = frames(theta)
-    parents = jnp.concatenate([jnp.eye(3, dtype=R.dtype)[None], R[:-1]], axis=0)  # R̃_{j-1}
-    w = parents[:, :, 2]
-    c, s = jnp.cos(theta[:, 0]), jnp.sin(theta[:, 0])
-    k = -s[:, None] * parents[:, :, 0] + c[:, None] * parents[:, :, 1]  # R̃_{j-1} [-sin, cos, 0]
+    axes = joint_axes(theta)
     H = joint_positions(arm, theta)
     lever = H[-1][None, :] - H[:-1]  # (n, 3): x_e - H_j
-    columns = jnp.stack([jnp.cross(w, lever), jnp.cross(k, lever)], axis=1)  # (n, 2, 3)
+    columns = jnp.cross(axes, lever[:, None, :])  # (n, 2, 3)
     return columns.reshape(2 * n, 3).T
 
 

@@ -9,9 +9,10 @@ from __future__ import annotations
 
 import numpy as np
 
-from . import config
+from . import config, suite3d
 
 FAMILIES = ("clutter", "corridor", "crossing")
+SPATIAL_FAMILIES = suite3d.FAMILIES  # 3-D scenes (jaxposture.suite3d), made by the same calls
 
 
 def _convex_polygon(rng: np.random.Generator, centre: np.ndarray, radius: float, vertices: int) -> np.ndarray:
@@ -110,9 +111,13 @@ def _clear(poly, joints, waypoints, base_links_gap=1.0, arm_gap=0.35, path_gap=0
 
 def make_scene(family: str, seed: int, num_links: int = 10, num_obstacles: int = 8, reach: float = 20.0,
                steps: int = 400, safe_distance: float = 0.7) -> config.Scenario:
-    """One valid random scene of ``family`` (see :data:`FAMILIES`), reproducible from ``seed``."""
+    """One valid random scene of ``family`` (see :data:`FAMILIES`; a family of
+    :data:`SPATIAL_FAMILIES` gives a 3-D scene of :func:`jaxposture.suite3d.make_scene`),
+    reproducible from ``seed``."""
+    if family in SPATIAL_FAMILIES:
+        return suite3d.make_scene(family, seed, num_links, num_obstacles, reach, steps, safe_distance)
     if family not in FAMILIES:
-        raise ValueError(f"unknown family {family!r} (valid: {', '.join(FAMILIES)})")
+        raise ValueError(f"unknown family {family!r} (valid: {', '.join(FAMILIES + SPATIAL_FAMILIES)})")
     rng = np.random.default_rng([FAMILIES.index(family), num_links, seed])
     lengths, angles = _arm(rng, num_links, reach)
     base = np.zeros(2)
@@ -175,7 +180,11 @@ def make_family(family: str, count: int, seed: int = 0, **kwargs) -> list[config
 
 
 def to_toml(scenario: config.Scenario) -> str:
-    """A scenario file that loads back to ``scenario``."""
+    """A scenario file that loads back to ``scenario`` (3-D ones by :func:`jaxposture.config3d.to_toml`)."""
+    if scenario.dimension == 3:
+        from .config3d import to_toml as spatial_to_toml
+
+        return spatial_to_toml(scenario)
     f = lambda xs: "[" + ", ".join(f"{x:.10g}" for x in xs) + "]"
     lines = [f'name = "{scenario.name}"', "", "[arm]", f"lengths = {f(scenario.lengths)}",
              f"base = {f(scenario.base)}", f"initial_angles_deg = {f(np.degrees(scenario.initial_angles))}",
@@ -194,9 +203,16 @@ def stack_scenes(scenarios: list[config.Scenario], dtype=None):
     """One batched :class:`~jaxposture.scene.Scene` (leading axis = scene) of equal padded shape."""
     from .batch import stack
 
-    sizes = {(s.lengths.size, s.steps) for s in scenarios}
+    sizes = {(s.lengths.size, s.steps, s.dimension) for s in scenarios}
     if len(sizes) != 1:
-        raise ValueError(f"scenes must share the number of links and steps to batch, got {sorted(sizes)}")
+        raise ValueError(f"scenes must share the number of links, steps and dimension to batch, got {sorted(sizes)}")
+    if scenarios[0].dimension == 3:
+        from .config3d import build_scene
+        from .scene3d import hull_sizes
+
+        counts = hull_sizes([o.hull for s in scenarios for o in s.obstacles])
+        P = max(len(s.obstacles) for s in scenarios)
+        return stack([build_scene(s, dtype or config._default_dtype(), num_polygons=P, sizes=counts) for s in scenarios])
     V = max(max((len(p.vertices) for p in s.obstacles), default=3) for s in scenarios)
     P = max(len(s.obstacles) for s in scenarios)
     return stack([config.build_scene(s, dtype, num_vertices=V, num_polygons=P) for s in scenarios])

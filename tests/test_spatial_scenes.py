@@ -210,7 +210,7 @@ OCTAHEDRON = "vertices = [[6.3, 1.15, 5.2], [4.3, 1.15, 5.2], [5.3, 2.15, 5.2], 
         ("base", "base = [0.0, 0.0]", "arm.base", "expected 3 values"),
         ("initial_angles_deg", "initial_angles_deg = [0, 20, 10, 25, 0, 20, -20, 15]", "arm.initial_angles_deg[0]",
          "expected a list"),
-        ("method", 'method = "potential-field"', "controller.method", "pseudoinverse"),
+        ("method", 'method = "rrt-connect"', "controller.method", "velocity-damper"),
         ("lengths", "lengths = [1.8, 1.6, 1.4, 1.2, 1.0, 0.9, 0.8, 0.7]\n"
          "joint_limits_deg = [[[-90, 90], [-30, 10]]]", "arm.joint_limits_deg", "expected 8 values"),
         ("lengths", "lengths = [1.8, 1.6, 1.4, 1.2, 1.0, 0.9, 0.8, 0.7]\njoint_limits_deg = "

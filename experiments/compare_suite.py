@@ -1,10 +1,12 @@
-"""Regenerate the README's comparison: every method on 1,000 held-out scenes per family.
+"""Regenerate the README's comparisons: every method on held-out scenes of every family.
 
-    python experiments/compare_suite.py [--scenes 1000]
+    python experiments/compare_suite.py [--scenes 1000]                 # planar families
+    python experiments/compare_suite.py --dimension 3 [--scenes 300]    # 3-D families
 
-Runs `jaxposture compare --scenes N --out runs/compare_<N>` and copies its figures (the success and
-clearance bars, and for each family where the paper's method loses, that scene under the paper's
-method and under the method that succeeds) into figures/ as compare.png and defeat_*.png.
+Runs `jaxposture compare [--dimension 3] --scenes N --out runs/compare[3d]_<N>` and copies its
+figures (the success and clearance bars, and for each family where the paper's method loses, that
+scene under the paper's method and under the method that succeeds) into figures/ as
+compare[3d].png and defeat_<family>_<method>.png.
 """
 
 import argparse
@@ -15,14 +17,20 @@ from _common import ROOT
 from jaxposture import cli
 
 parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-parser.add_argument("--scenes", type=int, default=1000)
+parser.add_argument("--dimension", type=int, choices=(2, 3), default=2)
+parser.add_argument("--scenes", type=int, help="scenes per family (default 1000 planar, 300 in 3-D)")
 args = parser.parse_args()
-out = ROOT / "runs" / f"compare_{args.scenes}"
-code = cli.main(["compare", "--scenes", str(args.scenes), "--out", str(out)])
+scenes = args.scenes or (300 if args.dimension == 3 else 1000)
+tag = "3d" if args.dimension == 3 else ""
+out = ROOT / "runs" / f"compare{tag}_{scenes}"
+code = cli.main(["compare", "--dimension", str(args.dimension), "--scenes", str(scenes), "--out", str(out)])
 if code == 0:
-    (ROOT / "figures").mkdir(exist_ok=True)
-    for old in (ROOT / "figures").glob("defeat_*.png"):
-        old.unlink()
-    for png in [out / "compare.png", *sorted(out.glob("defeat_*.png"))]:
-        shutil.copy(png, ROOT / "figures" / png.name)
+    figures = ROOT / "figures"
+    figures.mkdir(exist_ok=True)
+    for old in figures.glob("defeat_*.png"):  # this dimension's old defeats only
+        if ("3d_" in old.name) == (args.dimension == 3):
+            old.unlink()
+    shutil.copy(out / "compare.png", figures / f"compare{tag}.png")
+    for png in sorted(out.glob("defeat_*.png")):
+        shutil.copy(png, figures / png.name)
 raise SystemExit(code)

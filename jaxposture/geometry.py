@@ -12,6 +12,7 @@ non-collinear vertices are checked on the host when a scene is built, not here.
 """
 
 import functools
+from typing import NamedTuple
 
 import jax
 import jax.numpy as jnp
@@ -178,6 +179,151 @@ def _vector(x: Array, y: Array) -> Array:
     return jnp.stack([x, y])
 
 
+class _Selection(NamedTuple):
+    """Which features won in :func:`_contact` (integers and booleans: no derivative).
+
+    Attributes: edge i and kind (0 vertex i onto the segment, 1 p0 onto edge i, 2 p1 onto it) of
+    the closest pair; the winning edge axis of the SAT and whether the segment's axis beat it,
+    the polygon's side of the segment and its extreme vertices along the segment's normal; the
+    last edge the segment crosses; whether each end is inside; whether the pair touches; the
+    polygon's orientation (±1).
+    """
+
+    edge: Array
+    kind: Array
+    axis: Array
+    use_segment: Array
+    polygon_left: Array
+    lowest: Array
+    highest: Array
+    crossed: Array
+    inside_a: Array
+    inside_b: Array
+    touching: Array
+    orient: Array
+
+
+def _selection(p0: Array, p1: Array, vertices: Array) -> _Selection:
+    """The choices of :func:`_contact` (same candidates, same order, first of equals), computed
+    with array reductions rather than the unrolled loop. A reduction is computed once, so the
+    pair (edge, kind) always comes from one argmin: XLA copies an unrolled chain into each of
+    its consumers, where rounding can break a tie differently in each copy (seen: a wrong
+    Hessian). Used only by the derivative rules; the values still come from the fast loop."""
+    dtype = vertices.dtype
+    dot = lambda u, v: u[..., 0] * v[..., 0] + u[..., 1] * v[..., 1]
+    cross = lambda u, v: u[..., 0] * v[..., 1] - u[..., 1] * v[..., 0]
+    s = p1 - p0
+    s_sq = dot(s, s)
+    e = jnp.roll(vertices, -1, axis=0) - vertices
+    e_sq = dot(e, e)
+
+    def gap_sq(point, start, direction, inverse):  # point onto the segment start + [0, 1] direction
+        t = jnp.clip(dot(point - start, direction) * inverse, 0.0, 1.0)
+        return jnp.sum((point - start - t[..., None] * direction) ** 2, axis=-1)
+
+    candidates = jnp.stack([
+        gap_sq(vertices, p0[None, :], s[None, :], _inv(s_sq)),  # vertex i onto the segment
+        gap_sq(p0[None, :], vertices, e, _inv(e_sq)),  # p0 onto edge i
+        gap_sq(p1[None, :], vertices, e, _inv(e_sq)),  # p1 onto edge i
+    ], axis=1).reshape(-1)  # index 3 i + kind, as in _contact
+    which = jnp.argmin(candidates).astype(jnp.int32)
+    best = jnp.min(candidates)
+    area = jnp.sum(cross(vertices, jnp.roll(vertices, -1, axis=0)))
+    orient = jnp.where(area >= 0, 1.0, -1.0).astype(dtype)
+    normals = orient * jnp.stack([e[:, 1], -e[:, 0]], axis=1) * _inv(_sqrt(e_sq))[:, None]
+    ga, gb = dot(p0[None, :] - vertices, normals), dot(p1[None, :] - vertices, normals)
+    gaps = jnp.where(e_sq > 0, jnp.minimum(ga, gb), -jnp.inf)
+    proj = dot(vertices - p0[None, :], jnp.stack([s[1], -s[0]])[None, :])
+    pmin, pmax = jnp.min(proj), jnp.max(proj)
+    segment_gap = jnp.where(s_sq > 0, jnp.maximum(pmin, -pmax) * _inv(_sqrt(s_sq)), -jnp.inf)
+    den = cross(s[None, :], e)
+    r = vertices - p0[None, :]
+    s_par, t_par = cross(r, e) * _inv(den), cross(r, s[None, :]) * _inv(den)
+    hits = (den != 0) & (s_par >= 0) & (s_par <= 1) & (t_par >= 0) & (t_par <= 1)
+    V = vertices.shape[0]
+    return _Selection(
+        edge=which // 3, kind=which % 3, axis=jnp.argmax(gaps).astype(jnp.int32),
+        use_segment=segment_gap > jnp.max(gaps), polygon_left=pmin >= -pmax,
+        lowest=jnp.argmin(proj).astype(jnp.int32), highest=jnp.argmax(proj).astype(jnp.int32),
+        crossed=(V - 1 - jnp.argmax(hits[::-1])).astype(jnp.int32),  # the last edge crossed
+        inside_a=jnp.all((ga <= 0) | (e_sq == 0)), inside_b=jnp.all((gb <= 0) | (e_sq == 0)),
+        touching=~jnp.any(hits) | (best <= (64 * jnp.finfo(dtype).eps) ** 2 * (1.0 + s_sq)),
+        orient=orient,
+    )
+
+
+def _pair_formula(a: Array, b: Array, vertices: Array, sel: _Selection) -> dict[str, Array]:
+    """The quantities of :func:`_contact` as closed forms of the features ``sel`` names.
+
+    With the choices held fixed these are smooth functions of the segment and polygon, and equal
+    (to rounding) to what the unrolled candidate loop computes; their derivatives are the
+    derivatives of the fast functions wherever those are differentiable (at ties of two
+    candidates, one side's). The custom JVP rules (:func:`_exact_jvp`) differentiate these small expressions
+    instead of the loop, whose reverse-mode program is ~10× larger and slow to compile.
+    """
+    V = vertices.shape[0]
+
+    def take(index):  # one-hot select of vertex `index` (linear in vertices)
+        return jnp.sum(jnp.where((jnp.arange(V) == index)[:, None], vertices, 0.0), axis=0)
+
+    def after(index):
+        return jnp.where(index + 1 >= V, 0, index + 1)
+
+    dot = lambda u, v: u[0] * v[0] + u[1] * v[1]
+    cross = lambda u, v: u[0] * v[1] - u[1] * v[0]
+    s = b - a
+    s_sq = dot(s, s)
+    q0, q1 = take(sel.edge), take(after(sel.edge))
+    e = q1 - q0
+    t_vertex = jnp.clip(dot(q0 - a, s) * _inv(s_sq), 0.0, 1.0)
+    end = jnp.where(sel.kind == 1, a, b)
+    t_edge = jnp.clip(dot(end - q0, e) * _inv(dot(e, e)), 0.0, 1.0)
+    vertex_kind = sel.kind == 0
+    h = jnp.where(vertex_kind, a + t_vertex * s, end)
+    k = jnp.where(vertex_kind, q0, q0 + t_edge * e)
+    gap = h - k
+    distance = _sqrt(dot(gap, gap))
+    lever = jnp.where(vertex_kind, 1.0 - t_vertex, jnp.where(sel.kind == 1, 1.0, 0.0))
+    # The separating axis: the winning edge's outward normal, or the segment's normal.
+    r0, r1 = take(sel.axis), take(after(sel.axis))
+    u = sel.orient * jnp.stack([r1[1] - r0[1], r0[0] - r1[0]])
+    n_edge = u * _inv(_sqrt(dot(u, u)))
+    edge_gap = jnp.minimum(dot(a - r0, n_edge), dot(b - r0, n_edge))
+    m = jnp.stack([s[1], -s[0]])
+    s_inv = _inv(_sqrt(s_sq))
+    extreme = take(jnp.where(sel.polygon_left, sel.lowest, sel.highest))
+    along = dot(extreme - a, m) * s_inv
+    segment_gap = jnp.where(sel.polygon_left, along, -along)
+    separation = jnp.where(sel.use_segment, segment_gap, edge_gap)
+    escape = jnp.where(sel.use_segment, jnp.where(sel.polygon_left, -1.0, 1.0) * m * s_inv, n_edge)
+    # The common point when they meet (as _contact: an end inside, the touching pair, a crossing).
+    c0, c1 = take(sel.crossed), take(after(sel.crossed))
+    crossing_s = cross(c0 - a, c1 - c0) * _inv(cross(s, c1 - c0))
+    common = jnp.where(sel.inside_a, a, jnp.where(sel.inside_b, b, jnp.where(sel.touching, h, a + crossing_s * s)))
+    lever_common = jnp.where(sel.inside_a, 1.0, jnp.where(sel.inside_b, 0.0,
+                                                          jnp.where(sel.touching, lever, 1.0 - crossing_s)))
+    return dict(distance=distance, h=h, k=k, separation=separation, escape=escape, common=common, lever=lever,
+                moment=cross(s, gap), lever_common=lever_common, length=_sqrt(s_sq), s=s)
+
+
+def _exact_jvp(primals, tangents, values, outputs):
+    """(values, tangents) for a custom JVP: ``values`` as the fast code computed them (from
+    inputs under ``stop_gradient``), derivatives of every order those of ``outputs(p0, p1,
+    vertices)``, the closed forms of :func:`_pair_formula` with the choices held. Each output is
+    value + (closed form - stop_gradient(closed form)): exactly the fast value, with the closed
+    form's derivatives; so a gradient of a gradient (the potential-field baseline's, under
+    tuning) never differentiates the unrolled loop either."""
+
+    def exact(*x):
+        return jax.tree.map(lambda fast, o: fast + (o - jax.lax.stop_gradient(o)), values, outputs(*x))
+
+    return jax.jvp(exact, primals, tangents)
+
+
+def _held(primals):
+    return tuple(jax.lax.stop_gradient(x) for x in primals)
+
+
 def _contact(p0: Array, p1: Array, vertices: Array, levers: bool = False):
     """The distance computation shared by both distance functions, written for speed.
 
@@ -325,11 +471,12 @@ def _contact(p0: Array, p1: Array, vertices: Array, levers: bool = False):
         jnp.where(inside_a, ax, jnp.where(inside_b, bx, jnp.where(touching, h[0], ax + crossing_s * sx))),
         jnp.where(inside_a, ay, jnp.where(inside_b, by, jnp.where(touching, h[1], ay + crossing_s * sy))),
     )
-    if not levers:
-        return best, h, k, separation, escape, common
-    lever_common = jnp.where(touching, lever, 1.0 - crossing_s)  # as `common`: a, b, h or the crossing
-    lever_common = jnp.where(inside_a, 1.0, jnp.where(inside_b, 0.0, lever_common))
-    return best, h, k, separation, escape, common, (lever, moment, lever_common)
+    outputs = (best, h, k, separation, escape, common)
+    if levers:
+        lever_common = jnp.where(touching, lever, 1.0 - crossing_s)  # as `common`: a, b, h or the crossing
+        lever_common = jnp.where(inside_a, 1.0, jnp.where(inside_b, 0.0, lever_common))
+        outputs += ((lever, moment, lever_common),)
+    return outputs
 
 
 def segment_polygon_distance(p0: Array, p1: Array, vertices: Array) -> tuple[Array, Array, Array]:
@@ -347,12 +494,35 @@ def segment_polygon_distance(p0: Array, p1: Array, vertices: Array) -> tuple[Arr
     _check_point(p0, "p0")
     _check_point(p1, "p1")
     _check_polygon(vertices)
-    _, h, k, sep, _, common = _contact(p0, p1, vertices)
+    return _unsigned(p0, p1, vertices)
+
+
+def _unsigned_values(contact):
+    _, h, k, sep, _, common = contact[:6]
     best = (h[0] - k[0]) ** 2 + (h[1] - k[1]) ** 2  # from the witnesses, so d = ‖h - k‖ exactly
     meet = sep <= 0
     h = _vector(*[jnp.where(meet, c, x) for c, x in zip(common, h)])
     k = _vector(*[jnp.where(meet, c, x) for c, x in zip(common, k)])
-    return jnp.where(meet, 0.0, _sqrt(best)), h, k
+    return (jnp.where(meet, 0.0, _sqrt(best)), h, k), meet
+
+
+@jax.custom_jvp
+def _unsigned(p0, p1, vertices):
+    return _unsigned_values(_contact(p0, p1, vertices))[0]
+
+
+@_unsigned.defjvp
+def _unsigned_jvp(primals, tangents):
+    held = _held(primals)
+    values, meet = _unsigned_values(_contact(*held))
+    selection = _selection(*held)
+
+    def outputs(a, b, v):
+        f = _pair_formula(a, b, v, selection)
+        h, k = jnp.where(meet, f["common"], f["h"]), jnp.where(meet, f["common"], f["k"])
+        return jnp.where(meet, 0.0, f["distance"]), h, k
+
+    return _exact_jvp(primals, tangents, values, outputs)
 
 
 def signed_segment_polygon_distance(
@@ -386,7 +556,14 @@ def signed_segment_polygon_distance(
     _check_point(p0, "p0")
     _check_point(p1, "p1")
     _check_polygon(vertices)
-    _, (hx, hy), (kx, ky), sep, (ex, ey), _ = _contact(p0, p1, vertices)
+    return _signed(p0, p1, vertices)
+
+
+def _signed_values(p0, p1, vertices, select=False):
+    """The outputs of signed_segment_polygon_distance, and (with ``select``) what its derivative
+    rule needs: (separated, reliable, the two passes' selections)."""
+    first = _contact(p0, p1, vertices)
+    _, (hx, hy), (kx, ky), sep, (ex, ey), _ = first[:6]
     separated = sep > 0
     distance = _sqrt((hx - kx) ** 2 + (hy - ky) ** 2)  # from the witnesses: d = ‖h - k‖ exactly
     # Rounding may leave a touching pair slightly "separated" along an axis; clamp to touching.
@@ -395,47 +572,134 @@ def signed_segment_polygon_distance(
     # Witness pair for penetration: translate out by the escape vector, take the contact point
     # (the deepest endpoint alone could land beyond the end of the escape edge).
     shift = depth * _vector(ex, ey)
-    _, (cx, cy), _, _, _, _ = _contact(p0 + shift, p1 + shift, vertices)
+    second = _contact(p0 + shift, p1 + shift, vertices)
+    cx, cy = second[1]
     # Below rounding noise, h - k has no reliable direction (e.g. a segment lying on an edge);
     # there the separating axis is used, which is also a direction that increases the distance.
-    scale = functools.reduce(jnp.maximum, [jnp.abs(x) for x in (*p0, *p1, *vertices.reshape(-1))])
-    reliable = separated & (distance > 64 * jnp.finfo(distance.dtype).eps * scale)
+    reliable = _reliable(p0, p1, vertices, separated, distance)
     inv_distance = _inv(jnp.where(reliable, distance, 1.0))
     normal = _vector(jnp.where(reliable, (hx - kx) * inv_distance, ex), jnp.where(reliable, (hy - ky) * inv_distance, ey))
     h = _vector(jnp.where(separated, hx, cx - depth * ex), jnp.where(separated, hy, cy - depth * ey))
     k = _vector(jnp.where(separated, kx, cx), jnp.where(separated, ky, cy))
-    return jnp.where(separated, distance, -depth), h, k, normal
+    values = jnp.where(separated, distance, -depth), h, k, normal
+    if not select:
+        return values, None
+    return values, (separated, reliable, _selection(p0, p1, vertices), _selection(p0 + shift, p1 + shift, vertices))
 
 
+@jax.custom_jvp
+def _signed(p0, p1, vertices):
+    return _signed_values(p0, p1, vertices)[0]
+
+
+@_signed.defjvp
+def _signed_jvp(primals, tangents):
+    values, (separated, reliable, first, second) = _signed_values(*_held(primals), select=True)
+
+    def outputs(a, b, v):  # the same two passes, with both passes' choices held
+        f = _pair_formula(a, b, v, first)
+        depth = jnp.where(separated, 0.0, -f["separation"])
+        shift = depth * f["escape"]
+        c = _pair_formula(a + shift, b + shift, v, second)["h"]
+        inv_distance = _inv(jnp.where(reliable, f["distance"], 1.0))
+        normal = jnp.where(reliable, (f["h"] - f["k"]) * inv_distance, f["escape"])
+        h = jnp.where(separated, f["h"], c - depth * f["escape"])
+        k = jnp.where(separated, f["k"], c)
+        return jnp.where(separated, f["distance"], -depth), h, k, normal
+
+    return _exact_jvp(primals, tangents, values, outputs)
+
+
+def _reliable(p0: Array, p1: Array, vertices: Array, separated: Array, distance: Array) -> Array:
+    """Whether h - k has a direction: separated by more than rounding noise (64 eps times the
+    largest coordinate); below that (e.g. a segment on an edge's line) the separating axis is used."""
+    scale = functools.reduce(jnp.maximum, [jnp.abs(x) for x in (*p0, *p1, *vertices.reshape(-1))])
+    return separated & (distance > 64 * jnp.finfo(distance.dtype).eps * scale)
+
+
+@jax.custom_jvp
 def signed_distance(p0: Array, p1: Array, vertices: Array) -> Array:
     """() the signed distance of :func:`signed_segment_polygon_distance` alone, at a tenth of
-    its cost (no witness points): what clearance checks need."""
+    its cost (no witness points): what clearance checks need.
+
+    Its derivative is a custom JVP (:func:`_pair_formula`: the winning candidate's closed form),
+    equal to autodiff's of this code and much cheaper to compile; so are escape_terms'.
+    """
     best, _, _, sep, _, _ = _contact(p0, p1, vertices)
     return jnp.where(sep > 0, _sqrt(best), sep)
 
 
+@signed_distance.defjvp
+def _signed_distance_jvp(primals, tangents):
+    held = _held(primals)
+    best, _, _, sep, _, _ = _contact(*held)
+    separated = sep > 0
+    selection = _selection(*held)
+
+    def outputs(a, b, v):
+        f = _pair_formula(a, b, v, selection)
+        return jnp.where(separated, f["distance"], f["separation"])
+
+    return _exact_jvp(primals, tangents, jnp.where(separated, _sqrt(best), sep), outputs)
+
+
+def _escape_values(p0, p1, vertices, contact):
+    best, (hx, hy), (kx, ky), sep, (ex, ey), (cx, cy) = contact[:6]
+    separated = sep > 0
+    distance = _sqrt(best)
+    reliable = _reliable(p0, p1, vertices, separated, distance)
+    inv_distance = _inv(jnp.where(reliable, distance, 1.0))
+    nx = jnp.where(reliable, (hx - kx) * inv_distance, ex)
+    ny = jnp.where(reliable, (hy - ky) * inv_distance, ey)
+    values = jnp.where(separated, distance, sep), jnp.where(separated, hx, cx), jnp.where(separated, hy, cy), nx, ny
+    return values, separated, reliable
+
+
+@jax.custom_jvp
 def escape_terms(p0: Array, p1: Array, vertices: Array) -> tuple[Array, Array, Array, Array, Array]:
     """What Eq. 18 needs, as scalars: (signed distance, h_x, h_y, normal_x, normal_y).
 
     As :func:`signed_segment_polygon_distance` where separated. Overlapping, h is a common point
     (an endpoint inside, else a crossing) rather than the deepest point, and the normal is the
     escape axis; this skips that function's second pass, which the control step does not need.
+    Below rounding noise h - k has no direction (e.g. a segment on an edge's line), so the
+    separating axis is used there, as in signed_segment_polygon_distance.
     Scalars rather than (2,) vectors because that is what keeps the control step fast: stacking
     the results makes XLA emit the whole computation once per vector element, unvectorised.
     """
-    best, (hx, hy), (kx, ky), sep, (ex, ey), (cx, cy) = _contact(p0, p1, vertices)
+    return _escape_values(p0, p1, vertices, _contact(p0, p1, vertices))[0]
+
+
+@escape_terms.defjvp
+def _escape_terms_jvp(primals, tangents):
+    held = _held(primals)
+    values, separated, reliable = _escape_values(*held, _contact(*held))
+    selection = _selection(*held)
+
+    def outputs(a, b, v):
+        f = _pair_formula(a, b, v, selection)
+        inv_distance = _inv(jnp.where(reliable, f["distance"], 1.0))
+        normal = jnp.where(reliable, (f["h"] - f["k"]) * inv_distance, f["escape"])
+        h = jnp.where(separated, f["h"], f["common"])
+        return jnp.where(separated, f["distance"], f["separation"]), h[0], h[1], normal[0], normal[1]
+
+    return _exact_jvp(primals, tangents, values, outputs)
+
+
+def _turning_values(p0, p1, contact):
+    best, _, _, sep, (ex, ey), _, (lever, moment, lever_common) = contact[:7]
+    sx, sy = p1[0] - p0[0], p1[1] - p0[1]
     separated = sep > 0
     distance = _sqrt(best)
-    # As in signed_segment_polygon_distance: below rounding noise h - k has no direction (e.g. a
-    # segment on an edge's line), so the separating axis is used there.
-    scale = functools.reduce(jnp.maximum, [jnp.abs(x) for x in (*p0, *p1, *vertices.reshape(-1))])
-    reliable = separated & (distance > 64 * jnp.finfo(distance.dtype).eps * scale)
-    inv_distance = _inv(jnp.where(reliable, distance, 1.0))
-    nx = jnp.where(reliable, (hx - kx) * inv_distance, ex)
-    ny = jnp.where(reliable, (hy - ky) * inv_distance, ey)
-    return jnp.where(separated, distance, sep), jnp.where(separated, hx, cx), jnp.where(separated, hy, cy), nx, ny
+    positive = separated & (distance > 0)  # as escape_terms: otherwise the normal is the axis
+    length = _sqrt(sx * sx + sy * sy)
+    sine_num = jnp.where(positive, moment, sx * ey - sy * ex)
+    sine_den = jnp.where(positive, distance, 1.0) * length
+    lever = jnp.where(separated, lever, lever_common)
+    return (jnp.where(separated, distance, sep), lever, sine_num, sine_den), separated, positive
 
 
+@jax.custom_jvp
 def _turning_terms(p0: Array, p1: Array, vertices: Array) -> tuple[Array, Array, Array, Array]:
     """What turning the segment about p1 needs (Eq. 18): (d, lever, sine_num, sine_den).
 
@@ -447,13 +711,21 @@ def _turning_terms(p0: Array, p1: Array, vertices: Array) -> tuple[Array, Array,
     ``posture.escape_angles``). Separated, ŝ × n̂ = s × (h - k) / (|s| d); otherwise n̂ is the
     escape axis and ŝ × n̂ = s × n̂ / |s|.
     """
-    best, _, _, sep, (ex, ey), _, (lever, moment, lever_common) = _contact(p0, p1, vertices, levers=True)
-    sx, sy = p1[0] - p0[0], p1[1] - p0[1]
-    separated = sep > 0
-    distance = _sqrt(best)
-    positive = separated & (distance > 0)  # as escape_terms: otherwise the normal is the axis
-    length = _sqrt(sx * sx + sy * sy)
-    sine_num = jnp.where(positive, moment, sx * ey - sy * ex)
-    sine_den = jnp.where(positive, distance, 1.0) * length
-    lever = jnp.where(separated, lever, lever_common)
-    return jnp.where(separated, distance, sep), lever, sine_num, sine_den
+    return _turning_values(p0, p1, _contact(p0, p1, vertices, levers=True))[0]
+
+
+@_turning_terms.defjvp
+def _turning_terms_jvp(primals, tangents):
+    held = _held(primals)
+    values, separated, positive = _turning_values(held[0], held[1], _contact(*held, levers=True))
+    selection = _selection(*held)
+
+    def outputs(a, b, v):
+        f = _pair_formula(a, b, v, selection)
+        s, escape = f["s"], f["escape"]
+        sine_num = jnp.where(positive, f["moment"], s[0] * escape[1] - s[1] * escape[0])
+        sine_den = jnp.where(positive, f["distance"], 1.0) * f["length"]
+        lever = jnp.where(separated, f["lever"], f["lever_common"])
+        return jnp.where(separated, f["distance"], f["separation"]), lever, sine_num, sine_den
+
+    return _exact_jvp(primals, tangents, values, outputs)

@@ -274,14 +274,12 @@ def run_tune(
     method = scenario.controller["method"]
     n = scenario.lengths.size
     short = min(scenario.steps, 200)
-    if scenario.dimension == 3 and family is not None:
-        raise config.ConfigError(f"--family: the suite's families are planar; a 3-D scenario tunes on itself (got {family!r})")
-    if scenario.dimension == 3:  # no 3-D scene family yet: the scenario itself, whole, is the check
-        train, test = [scenario], [scenario]
-        held_out = f"the 3-D scenario itself, whole ({scenario.steps} steps; not held out)"
-    elif family is not None:
-        if family not in suite.FAMILIES:
-            raise config.ConfigError(f"--family: unknown family {family!r} (valid: {', '.join(suite.FAMILIES)})")
+    spatial = scenario.dimension == 3
+    families = suite.SPATIAL_FAMILIES if spatial else suite.FAMILIES  # a family of the scenario's dimension
+    if family is not None:
+        if family not in families:
+            raise config.ConfigError(f"--family: unknown family {family!r} for a {scenario.dimension}-D scenario "
+                                     f"(valid: {', '.join(families)})")
         if scenes < 2:
             raise config.ConfigError(f"--scenes: need at least 2 (train and test), got {scenes}")
         pool = [s.with_controller(**{k: v for k, v in scenario.controller.items() if k != "method"})
@@ -290,10 +288,11 @@ def run_tune(
         train, test = pool[:split], pool[split:]
         held_out = f"{len(test)} held-out {family} scenes (seeds {seed + split}…{seed + scenes - 1}, {short} steps)"
     else:
+        check = families[0]  # clutter or clutter3d
         train = [scenario]
         test = [s.with_controller(**{k: v for k, v in scenario.controller.items() if k != "method"})
-                for s in suite.make_family("clutter", 4, seed=1000 + seed, num_links=n, steps=short)]
-        held_out = f"{len(test)} held-out clutter scenes (seeds {1000 + seed}…{1003 + seed}, {short} steps, {n} links)"
+                for s in suite.make_family(check, 4, seed=1000 + seed, num_links=n, steps=short)]
+        held_out = f"{len(test)} held-out {check} scenes (seeds {1000 + seed}…{1003 + seed}, {short} steps, {n} links)"
     base = config.build_params(scenario, dtype)
     batch = truncate(stack_scenes(train, base.safe_distance.dtype), train_steps)
     progress(f"tuning on {len(train)} scene(s) × {batch.num_steps} steps, {iterations} iterations of {optimizer_name} (lr {learning_rate:g})")

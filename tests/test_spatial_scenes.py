@@ -277,6 +277,6 @@ def test_tune_runs_a_3d_scene(short_dynamic, tmp_path):
     assert len(history["loss"]) == 2 and all(np.isfinite(history["loss"])) and history["train_steps"] == 10
     tuned = config.load(out / "tuned.toml")  # written back as a 3-D file
     assert tuned.dimension == 3 and tuned.initial_angles.shape == (8, 2) and len(tuned.obstacles) == 1
-    assert "the 3-D scenario itself" in stdout
+    assert "4 held-out clutter3d scenes" in stdout  # checked on 3-D suite scenes
     code, _, stderr = run_cli("tune", short_dynamic, "--family", "clutter", "--out", tmp_path / "no")
-    assert code == 2 and "--family" in stderr
+    assert code == 2 and "--family" in stderr and "clutter3d" in stderr

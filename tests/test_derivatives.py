@@ -20,10 +20,7 @@ FUNCTIONS = {
     "signed_distance": lambda x: geometry.signed_distance(x[:2], x[2:], SQUARE),
     "escape_terms": lambda x: jnp.dot(jnp.array([1.0, 0.3, -0.7, 0.5, 1.1]),
                                       jnp.stack(geometry.escape_terms(x[:2], x[2:], SQUARE))),
-    "signed_segment_polygon_distance": lambda x: jnp.dot(
-        jnp.arange(1.0, 8.0), jnp.concatenate([jnp.atleast_1d(o) for o in
-                                                geometry.signed_segment_polygon_distance(x[:2], x[2:], SQUARE)])),
-}
+}  # the full functions' gradients against differences: tests/test_geometry.py
 
 
 def central(fn, x, step):

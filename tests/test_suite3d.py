@@ -6,10 +6,11 @@ import numpy as np
 import pytest
 
 from jaxposture import cli, compare, config, config3d, suite
-from jaxposture.geometry3d import signed_distance3d, translate_polyhedron
+from jaxposture.geometry3d import pad_polyhedra, signed_distance3d, translate_polyhedron
 from jaxposture.rollout import rollout
 
 LINKS, STEPS, SCENES = 6, 40, 3
+SIZES = (10, 24, 16, 24)  # vertices, edges, faces, directions: the most a hull of 10 points can have
 _run = jax.jit(rollout, static_argnames=("method",))
 _gaps = jax.jit(jax.vmap(jax.vmap(signed_distance3d, in_axes=(0, 0, None)), in_axes=(None, None, 0)))
 
@@ -27,8 +28,9 @@ def test_scenes_are_valid_by_the_exact_distance(families):
             assert s.dimension == 3 and len(s.obstacles) >= 4, s.name
             joints = config3d.joint_positions(s.lengths, s.base, s.initial_angles)
             for o in s.obstacles:
+                hull = pad_polyhedra([o.hull], *SIZES)  # one shape for all: one compiled program
                 for t in np.linspace(0, s.steps * s.dt, 9 if np.any(o.velocity) else 1):
-                    moved = jax.tree.map(lambda x: jnp.asarray(x)[None], translate_polyhedron(o.hull, t * o.velocity))
+                    moved = translate_polyhedron(hull, t * o.velocity[None, :])
                     arm = np.asarray(_gaps(jnp.asarray(joints[:-1]), jnp.asarray(joints[1:]), moved))[0]
                     path = np.asarray(_gaps(jnp.asarray(s.waypoints[:-1]), jnp.asarray(s.waypoints[1:]), moved))[0]
                     assert np.all(path >= 0.6), (s.name, t, path.min())
@@ -54,7 +56,7 @@ def test_scenes_are_reproducible_and_round_trip_through_toml(families, tmp_path)
 
 
 def test_compare_on_a_3d_family_is_what_single_rollouts_give():
-    methods = ("posture", "velocity-damper")
+    methods = ("posture", "pseudoinverse")  # the baselines' 3-D steps: tests/test_baselines3d.py
     rows, success = compare.compare(("crossing3d",), 2, LINKS, STEPS, methods, seed=11)
     scenarios = suite.make_family("crossing3d", 2, seed=11, num_links=LINKS, steps=STEPS)
     stacked = suite.stack_scenes(scenarios)

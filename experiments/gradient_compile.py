@@ -1,0 +1,53 @@
+"""How long the gradient programs take to compile (the first wait of anyone who tunes gains).
+
+    python experiments/gradient_compile.py
+
+Compiles, without running, on the Fig. 5 scene cut to 50 steps (float64): the tuning loss and its
+gradient (`tune.loss_and_grad`), the forward rollout of each method, and the gradient of a
+rollout's minimum clearance; prints process CPU seconds and wall seconds for each. To compare two
+versions of the code, run this at each (`git checkout <commit>`) on an otherwise idle machine.
+"""
+
+import time
+
+import jax
+import jax.numpy as jnp
+
+from _common import ROOT
+
+from jaxposture import batch, config, tune
+from jaxposture.rollout import rollout
+
+jax.config.update("jax_enable_x64", True)
+scenario = config.load(ROOT / "configs" / "fig5_static.toml")
+scene = tune.truncate(batch.stack([config.build_scene(scenario, jnp.float64)]), 50)
+params = config.build_params(scenario, jnp.float64)
+one = jax.tree.map(lambda x: x[0], scene)
+
+
+def timed(name, fn, *args):
+    cpu, wall = time.process_time(), time.perf_counter()
+    fn.lower(*args).compile()
+    print(f"{name:36s} {time.process_time() - cpu:7.2f} s CPU {time.perf_counter() - wall:7.2f} s wall", flush=True)
+
+
+timed("tuning loss and gradient (posture)", tune.loss_and_grad, tune.to_raw(params), scene, params, jnp.asarray(0.7))
+for method in ("posture", "potential-field", "maciejewski-klein", "velocity-damper"):
+    timed(f"rollout, {method}", jax.jit(lambda s, p, m=method: rollout(s, p, method=m)), one, params)
+clearance = jax.grad(lambda p, s: rollout(s, p, method="pseudoinverse")[0].min_clearance)
+timed("gradient of the min clearance", jax.jit(clearance), params, one)
+
+# The geometry alone: every link of an 11-link arm against 8 polygons of 6 vertices.
+from jaxposture import geometry  # noqa: E402
+
+H = jnp.asarray(jax.random.normal(jax.random.PRNGKey(0), (12, 2)))
+V = jnp.asarray(jax.random.normal(jax.random.PRNGKey(1), (8, 6, 2)))
+for name in ("signed_distance", "_turning_terms"):
+    fn = getattr(geometry, name)
+
+    def total(H, V, fn=fn):
+        out = jax.vmap(jax.vmap(fn, in_axes=(None, None, 0)), in_axes=(0, 0, None))(H[:-1], H[1:], V)
+        return sum(jnp.sum(o) for o in (out if isinstance(out, tuple) else (out,)))
+
+    timed(f"geometry.{name}, values", jax.jit(total), H, V)
+    timed(f"geometry.{name}, gradient", jax.jit(jax.grad(total, argnums=(0, 1))), H, V)

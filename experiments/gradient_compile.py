@@ -4,7 +4,8 @@
 
 Compiles, without running, on the Fig. 5 scene cut to 50 steps (float64): the tuning loss and its
 gradient (`tune.loss_and_grad`), the forward rollout of each method, and the gradient of a
-rollout's minimum clearance; prints process CPU seconds and wall seconds for each. To compare two
+rollout's minimum clearance; prints process CPU seconds and wall seconds for each, and the CPU time
+of one tuning loss + gradient on 8 suite scenes. To compare two
 versions of the code, run this at each (`git checkout <commit>`) on an otherwise idle machine.
 """
 
@@ -51,3 +52,17 @@ for name in ("signed_distance", "_turning_terms"):
 
     timed(f"geometry.{name}, values", jax.jit(total), H, V)
     timed(f"geometry.{name}, gradient", jax.jit(jax.grad(total, argnums=(0, 1))), H, V)
+
+# And what the derivatives cost when run: one tuning loss + gradient on 8 suite scenes x 100 steps.
+from jaxposture import suite  # noqa: E402
+
+batch8 = tune.truncate(suite.stack_scenes(suite.make_family("clutter", 8, seed=0, num_links=11, steps=200),
+                                          jnp.float64), 100)
+run = tune.loss_and_grad.lower(tune.to_raw(params), batch8, params, jnp.asarray(0.7)).compile()
+jax.block_until_ready(run(tune.to_raw(params), batch8, params, jnp.asarray(0.7)))
+best = float("inf")
+for _ in range(5):
+    cpu = time.process_time()
+    jax.block_until_ready(run(tune.to_raw(params), batch8, params, jnp.asarray(0.7)))
+    best = min(best, time.process_time() - cpu)
+print(f"{'run: tuning loss + gradient, 8 x 100':36s} {best:7.3f} s CPU (best of 5)")

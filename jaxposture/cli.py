@@ -99,14 +99,20 @@ def _cmd_sweep(args: argparse.Namespace) -> int:
 
 
 def _cmd_tune(args: argparse.Namespace) -> int:
+    import jax
+    import jax.numpy as jnp
+
     from . import tune
 
+    # float64: the float32 gradient of a whole episode is dominated by rounding (on the Fig. 5
+    # scene, 800 steps, its d_s component is +5.6 or -7.8 depending on the build; float64: -4.04).
+    jax.config.update("jax_enable_x64", True)
     scenario = config.load(args.config)
     out = Path(args.out) if args.out else Path("runs") / f"{scenario.name or 'scenario'}_tune"
     report = tune.run_tune(
         scenario, out, family=args.family, scenes=args.scenes, iterations=args.iterations,
         learning_rate=args.learning_rate, optimizer_name=args.optimizer, train_steps=args.train_steps,
-        seed=args.seed, progress=_progress,
+        seed=args.seed, dtype=jnp.float64, progress=_progress,
     )
     loss = report["loss"]
     best = report["best_iteration"]

@@ -1,10 +1,74 @@
-"""Strict JAX settings for the whole suite (as in diffrax/equinox).
+"""Strict JAX settings for the whole suite (as in diffrax/equinox), and how the suite shares work.
 
 float64 is enabled so that oracles can be matched tightly; tests that check
 float32 behaviour cast their inputs explicitly and state a float32 tolerance.
+
+The suite is compile-bound (XLA compiles take ~3/4 of it), so it shares compiled programs:
+- across processes: one persistent compilation cache per run (JAX's own, in a fresh temporary
+  folder made by the controlling process, inherited by the xdist workers and by the README
+  example's subprocess, removed at the end), so a program that one worker compiled is loaded,
+  not compiled again, by the other;
+- within a process: test files that run the same package-level jitted functions at the same
+  shapes go to one worker (``xdist_group``, run with ``--dist loadgroup``); every other file is
+  its own group, so a file's tests stay together as under ``--dist loadfile``;
+- the groups are queued longest first, so neither worker is left with a long file at the end.
 """
 
+import os
+import shutil
+import tempfile
+from pathlib import Path
+
 import jax
+import pytest
+
+_CACHE = "JAX_COMPILATION_CACHE_DIR"
+
+
+def pytest_configure(config):
+    if not hasattr(config, "workerinput") and _CACHE not in os.environ:  # the controlling process
+        config._jaxposture_cache = tempfile.mkdtemp(prefix="jaxposture-xla-cache-")
+        os.environ[_CACHE] = config._jaxposture_cache
+    if os.environ.get(_CACHE):
+        jax.config.update("jax_compilation_cache_dir", os.environ[_CACHE])
+        jax.config.update("jax_persistent_cache_min_compile_time_secs", 0.5)
+
+
+def pytest_unconfigure(config):
+    folder = getattr(config, "_jaxposture_cache", None)
+    if folder is not None:
+        shutil.rmtree(folder, ignore_errors=True)
+        os.environ.pop(_CACHE, None)
+
 
 jax.config.update("jax_enable_x64", True)
 jax.config.update("jax_numpy_rank_promotion", "raise")
+
+# Files that share compiled programs run in one process (the reason is on each line).
+_GROUPS = {
+    "test_singular.py": "tune-gradient",  # tune.loss_and_grad at test_tune.py's scene shapes
+    "test_tune.py": "tune-gradient",
+}
+# Rough CPU seconds per file on a 2-core machine (measured); groups are queued longest first.
+_COST = {
+    "test_spatial_scenes.py": 75, "test_geometry.py": 63, "test_baselines3d.py": 56, "test_singular.py": 49,
+    "test_rollout.py": 44, "test_baselines.py": 43, "test_damper.py": 43, "test_batch.py": 33,
+    "test_readme.py": 45, "test_suite3d.py": 30, "test_speed_paths.py": 27, "test_compare.py": 24,
+    "test_posture.py": 24, "test_posture3d.py": 23, "test_geometry3d.py": 23, "test_fast_paths.py": 20,
+    "test_derivatives.py": 18, "test_properties.py": 15, "test_tune.py": 14, "test_joint_limits.py": 13,
+    "test_scenes.py": 12,
+}
+
+
+def pytest_collection_modifyitems(config, items):
+    group = {}
+    for item in items:
+        name = Path(item.fspath).name
+        group[item] = _GROUPS.get(name, name)
+        item.add_marker(pytest.mark.xdist_group(group[item]))
+    files = {(group[item], Path(item.fspath).name) for item in items}
+    cost = {}
+    for name, file in files:
+        cost[name] = cost.get(name, 0) + _COST.get(file, 5)
+    position = {item: i for i, item in enumerate(items)}
+    items.sort(key=lambda item: (-cost[group[item]], group[item], position[item]))

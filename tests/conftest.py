@@ -48,6 +48,7 @@ jax.config.update("jax_numpy_rank_promotion", "raise")
 _GROUPS = {
     "test_singular.py": "tune-gradient",  # tune.loss_and_grad at test_tune.py's scene shapes
     "test_tune.py": "tune-gradient",
+    "test_properties.py": "tune-gradient",  # the same loss gradient, and test_singular.py's step shapes
 }
 # Rough CPU seconds per file on a 2-core machine (measured); groups are queued longest first.
 _COST = {

@@ -1,4 +1,9 @@
-"""The baselines in 3-D: their point Jacobians, their defining properties, and one step each."""
+"""The baselines in 3-D: their point Jacobians, their defining properties, and one step each.
+
+The suite is compile-bound, so the tests share programs: every step goes through one jitted
+``step`` (one program per method, reused by the Maciejewski–Klein test), and the kinematics, the
+clearance and the pair terms each through one jitted helper (eager calls compile op by op).
+"""
 
 import jax
 import jax.numpy as jnp
@@ -15,6 +20,17 @@ THETA = jnp.radians(jnp.array([[10.0, 30.0], [20.0, 15.0], [-15.0, 20.0], [30.0,
 ARM = SpatialArm(lengths=LENGTHS, base=jnp.zeros(3), radius=jnp.asarray(0.1), joint_limits=None)
 BASELINES = ("potential-field", "maciejewski-klein", "velocity-damper")
 
+step = jax.jit(posture3d.spatial_posture_step, static_argnames="method")
+arm_clearance = jax.jit(posture3d.clearance)
+link_terms = jax.jit(jax.vmap(escape_terms3d, in_axes=(None, None, 0)))  # one link, every obstacle
+
+
+@jax.jit
+def kinematics(theta, params):
+    """H (n+1, 3), J (3, 2n) and J⁺ of ARM at theta, in one program."""
+    J = jacobian(ARM, theta)
+    return joint_positions(ARM, theta), J, pseudoinverse(J, params.damping, params.singular_threshold)
+
 
 def cube_at(centre, half):
     corners = np.array(list(np.ndindex(2, 2, 2)), float) * 2 - 1
@@ -23,7 +39,7 @@ def cube_at(centre, half):
 
 def near_link(link, gap, half=0.4):
     """A cube whose face is ``gap`` beyond link ``link``'s midpoint, off the link's side."""
-    H = np.asarray(joint_positions(ARM, THETA))
+    H = np.asarray(kinematics(THETA, controller_params(jnp.float64))[0])
     middle = (H[link] + H[link + 1]) / 2
     axis = (H[link + 1] - H[link]) / np.linalg.norm(H[link + 1] - H[link])
     side = np.cross(axis, [0.0, 0.0, 1.0])
@@ -41,7 +57,6 @@ def scene():
 def test_normal_rates_are_point_jacobians_along_the_normal():
     rng = np.random.default_rng(0)
     n = LENGTHS.size
-    H = joint_positions(ARM, THETA)
     fractions = jnp.asarray(rng.uniform(0, 1, (n, 2)))  # (link, obstacle)
     normals = rng.normal(size=(n, 2, 3))
     normals = jnp.asarray(normals / np.linalg.norm(normals, axis=-1, keepdims=True))
@@ -50,9 +65,13 @@ def test_normal_rates_are_point_jacobians_along_the_normal():
         J = joint_positions(ARM, theta)
         return J[:-1, None] + fractions[..., None] * (J[1:, None] - J[:-1, None])
 
-    by_hand = baselines3d._normal_rates(THETA, H, points(THETA), normals)  # (n, 2, n, 2)
-    jac = jax.jacfwd(points)(THETA)  # (n, 2, 3, n, 2)
-    np.testing.assert_allclose(by_hand, jnp.einsum("ipc,ipcjg->ipjg", normals, jac), atol=1e-12)
+    @jax.jit  # both sides in one program
+    def both(theta):
+        by_hand = baselines3d._normal_rates(theta, joint_positions(ARM, theta), points(theta), normals)
+        return by_hand, jax.jacfwd(points)(theta)  # (n, 2, n, 2), (n, 2, 3, n, 2)
+
+    by_hand, jac = both(THETA)
+    np.testing.assert_allclose(by_hand, np.einsum("ipc,ipcjg->ipjg", normals, jac), atol=1e-12)
 
 
 def test_maciejewski_klein_moves_the_closest_point_at_its_escape_velocity(scene):
@@ -60,57 +79,63 @@ def test_maciejewski_klein_moves_the_closest_point_at_its_escape_velocity(scene)
     closest point by the escape velocity ẋ_o = Δω d_s (1 - d/d_s)² n̂."""
     obstacles, active = scene
     params = controller_params(jnp.float64)
-    motion = jnp.array([0.01, -0.02, 0.005])
-    z = jax.jit(baselines3d.maciejewski_klein_velocity)(ARM, THETA, obstacles, active, motion, params).reshape(-1)
-    J = jacobian(ARM, THETA)
-    J_pinv = pseudoinverse(J, params.damping, params.singular_threshold)
-    step = J_pinv @ motion + (z - J_pinv @ (J @ z))
-    np.testing.assert_allclose(J @ step, motion, atol=1e-12)
-    H = joint_positions(ARM, THETA)
-    d, h, normal = jax.jit(jax.vmap(lambda o: escape_terms3d(H[3], H[4], o)))(obstacles)
-    clearance = d[0] - ARM.radius
-    assert 0 < clearance < params.safe_distance and d[1] > 10
+    # z from the step's program (shared with the one-step test): it is maciejewski_klein_velocity
+    # at ẋ_e = info.end_effector_motion, here (next - target) + k_t (target - x_e) ≈ (0.01, -0.02, 0.005).
+    H, J, J_pinv = map(np.asarray, kinematics(THETA, params))  # host arithmetic from here: no op compiles
+    _, info = step(ARM, obstacles, active, THETA, H[-1], H[-1] + np.array([0.01, -0.02, 0.005]), params,
+                   method="maciejewski-klein")
+    motion, z = np.asarray(info.end_effector_motion), np.asarray(info.z).reshape(-1)
+    np.testing.assert_allclose(motion, [0.01, -0.02, 0.005], atol=1e-12)
+    dtheta = J_pinv @ motion + (z - J_pinv @ (J @ z))
+    np.testing.assert_allclose(J @ dtheta, motion, atol=1e-12)
+    d, h, normal = map(np.asarray, link_terms(H[3], H[4], obstacles))
+    clearance = d[0] - float(ARM.radius)
+    safe_distance, rotation_step = float(params.safe_distance), float(params.rotation_step)
+    assert 0 < clearance < safe_distance and d[1] > 10
 
-    def point(theta):  # h stays at its fraction along link 4 to first order
+    t = np.linalg.norm(h[0] - H[3]) / float(LENGTHS[3])
+
+    def point(theta):  # h stays at its fraction t along link 4 to first order
         J4 = joint_positions(ARM, theta)
-        t = jnp.linalg.norm(h[0] - H[3]) / LENGTHS[3]
         return J4[3] + t * (J4[4] - J4[3])
 
-    moved = jax.jacfwd(point)(THETA).reshape(3, -1) @ step
-    speed = params.rotation_step * params.safe_distance * (1 - clearance / params.safe_distance) ** 2
+    moved = jax.jit(jax.jacfwd(point))(THETA).reshape(3, -1) @ dtheta
+    speed = rotation_step * safe_distance * (1 - clearance / safe_distance) ** 2
     np.testing.assert_allclose(moved, speed * normal[0], atol=1e-9)
 
 
 def test_velocity_damper_rows_hold_on_the_solved_step(scene):
     obstacles, active = scene
     params = controller_params(jnp.float64)
-    H = joint_positions(ARM, THETA)
-    rows, upper, h, normal = jax.jit(lambda: (
-        *baselines3d.damper_rows(ARM, THETA, obstacles, active, params),
-        *baselines3d._pair_terms(ARM, THETA, obstacles, active, None)[2:]))()
-    motion = -0.003 * normal[3, 0]  # the end-effector moves the way link 4 would approach the cube
+
+    @jax.jit  # the rows, the motion and the solved z in one program
+    def solved(theta, obstacles, active, params):
+        rows, upper = baselines3d.damper_rows(ARM, theta, obstacles, active, params)
+        normal = baselines3d._pair_terms(ARM, theta, obstacles, active, None)[3]
+        motion = -0.003 * normal[3, 0]  # the end-effector moves the way link 4 would approach the cube
+        z = baselines3d.velocity_damper_velocity(ARM, theta, obstacles, active, motion, params, iterations=200)
+        return rows, upper, motion, z
+
+    rows, upper, motion, z = map(np.asarray, solved(THETA, obstacles, active, params))
     assert rows.shape == (LENGTHS.size * 2, 2 * LENGTHS.size) and np.sum(np.isfinite(upper)) >= 1
-    z = jax.jit(baselines3d.velocity_damper_velocity, static_argnames="iterations")(
-        ARM, THETA, obstacles, active, motion, params, iterations=200)
-    J = jacobian(ARM, THETA)
-    J_pinv = pseudoinverse(J, params.damping, params.singular_threshold)
-    step = J_pinv @ motion + params.null_space_gain * (z.reshape(-1) - J_pinv @ (J @ z.reshape(-1)))
+    _, J, J_pinv = map(np.asarray, kinematics(THETA, params))
+    z = np.asarray(z).reshape(-1)
+    dtheta = J_pinv @ motion + float(params.null_space_gain) * (z - J_pinv @ (J @ z))
     finite = np.isfinite(upper)
-    assert np.all(rows[finite] @ step <= upper[finite] + 1e-6)
-    np.testing.assert_allclose(J @ step, motion, atol=1e-6)
+    assert np.all(rows[finite] @ dtheta <= upper[finite] + 1e-6)
+    np.testing.assert_allclose(J @ dtheta, motion, atol=1e-6)
 
 
 @pytest.mark.parametrize("method", BASELINES)
 def test_one_step_turns_the_near_link_away_and_keeps_the_end_effector(scene, method):
     obstacles, active = scene
     params = controller_params(jnp.float64)
-    target = joint_positions(ARM, THETA)[-1]
-    theta, info = jax.jit(posture3d.spatial_posture_step, static_argnames="method")(
-        ARM, obstacles, active, THETA, target, target, params, method=method)
-    before = posture3d.clearance(ARM, THETA, obstacles, active)
-    after = posture3d.clearance(ARM, theta, obstacles, active)
+    H, J, _ = map(np.asarray, kinematics(THETA, params))
+    theta, info = step(ARM, obstacles, active, THETA, H[-1], H[-1], params, method=method)
+    before = arm_clearance(ARM, THETA, obstacles, active)
+    after = arm_clearance(ARM, theta, obstacles, active)
     assert after > before  # pushed away from the near cube
-    np.testing.assert_allclose(jacobian(ARM, THETA) @ info.joint_step.reshape(-1), 0.0, atol=1e-9)  # tip kept
+    np.testing.assert_allclose(J @ np.asarray(info.joint_step).reshape(-1), 0.0, atol=1e-9)  # tip kept
     assert np.all(np.isfinite(np.asarray(info.z)))
 
 

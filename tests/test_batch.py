@@ -1,4 +1,9 @@
-"""Batched rollouts: vmap equals a loop, chunks equal one call, devices equal one device."""
+"""Batched rollouts: vmap equals a loop, chunks equal one call, devices equal one device.
+
+The loops' single rollouts are one compiled program: the Fig. 6 scene cut to 60 steps (as in
+test_rollout.py, whose jitted rollout at that scene is the same program, so the suite's persistent
+cache compiles it once), and the scene family is drawn at that shape.
+"""
 
 import dataclasses
 import json
@@ -15,13 +20,15 @@ import pytest
 import jaxposture as jp
 from jaxposture import batch, config, suite
 
+from _shapes import quadrilaterals
+
 _rollout = jax.jit(jp.rollout, static_argnames=("method", "keep_trajectory"))
 FIG6 = Path(jp.__file__).parent / "scenes" / "fig6_dynamic.toml"
 
 
 @pytest.fixture(scope="module")
 def short():
-    return dataclasses.replace(config.load(FIG6), steps=40)
+    return dataclasses.replace(config.load(FIG6), steps=60)
 
 
 def test_grid_is_the_cartesian_product(short):
@@ -48,9 +55,13 @@ def test_parameter_batch_equals_a_loop_and_chunks_equal_one_call(short):
         np.testing.assert_allclose(a, b, atol=1e-9)
 
 
-def test_scene_batch_of_a_family_equals_a_loop():
-    scenes = suite.make_family("crossing", 3, num_links=7, steps=30)
+def test_scene_batch_of_a_family_equals_a_loop(short):
+    # Drawn at the shape of the short Fig. 6 scene (9 links, 2 polygons of ≤ 4 vertices, 60 steps),
+    # so the loop runs the file's one single-rollout program.
+    scenes = [quadrilaterals(s) for s in suite.make_family("crossing", 3, num_links=9, num_obstacles=2, steps=short.steps)]
     stacked = suite.stack_scenes(scenes, jnp.float64)
+    assert stacked.obstacles.vertices.shape[1:] == config.build_scene(short).obstacles.vertices.shape == (2, 4, 2)
+    assert any(np.any(p.velocity != 0) for s in scenes for p in s.obstacles)  # some cross
     params = config.build_params(scenes[0], jnp.float64)
     summary, _ = batch.batch_rollout(stacked, params, scene_axes=0, params_axes=None)
     for i, s in enumerate(scenes):

@@ -18,18 +18,38 @@ ROOT = Path(__file__).resolve().parents[1]
 PARAMS = jp.controller_params(jnp.float64)
 
 
-@jax.jit
-def _step_and_z(arm, theta, vertices, active, motion, params):
-    """The QP's step Δθ_qp and the method's z, in one compiled function."""
-    step = damper.velocity_damper_step(arm, theta, vertices, active, motion, params)
-    return step, damper.null_space_velocity(arm, theta, step, motion, params)
-
-
 def _loss(arm, theta, vertices, active, motion, params):
-    return jnp.sum(damper.velocity_damper_velocity(arm, theta, vertices, active, motion, params) * jnp.arange(5.0))
+    """Σ_i i·z_i of the method's z (velocity_damper_velocity), with (Δθ_qp, z). The step is
+    traced again beside the method; XLA computes the identical QP solve once."""
+    step = damper.velocity_damper_step(arm, theta, vertices, active, motion, params)
+    z = damper.null_space_velocity(arm, theta, step, motion, params)
+    return jnp.sum(z * jnp.arange(5.0)), (step, z)
 
 
-_loss_grad = jax.jit(jax.grad(_loss, argnums=(1, 5)))  # w.r.t. theta and params
+# One compiled function for every test on _scene's unlimited arm: the QP's step Δθ_qp, the
+# method's z, and the loss's gradient w.r.t. theta and params (its forward pass is the step's, so
+# it costs no more to compile than the gradient alone).
+_step_z_and_grad = jax.jit(jax.value_and_grad(_loss, argnums=(1, 5), has_aux=True))
+
+
+def _step_and_z(*args):
+    """(Δθ_qp, z) from the file's one compiled function."""
+    return _step_z_and_grad(*args)[0][1]
+
+
+def _loss_grad(*args):
+    """(∂/∂theta, ∂/∂params) of Σ_i i·z_i, from the file's one compiled function."""
+    return _step_z_and_grad(*args)[1]
+
+
+@jax.jit
+def _rows_and_qp(arm, theta, vertices, active, motion, params):
+    """The damper rows and bounds, J, the plain pseudoinverse step J⁺ẋ_e and the step's QP
+    (damper_qp), in one compiled function (eager, each op would compile on its own)."""
+    rows, bound = damper.damper_rows(arm, theta, vertices, active, params)
+    J = jp.jacobian(arm, theta)
+    plain = jp.pseudoinverse(J, params.damping, params.singular_threshold) @ motion
+    return rows, bound, J, plain, damper.damper_qp(arm, theta, vertices, active, motion, params)
 
 
 def _active_set_oracle(P, q, G, h):
@@ -104,15 +124,16 @@ def test_damper_holds_and_tracking_is_kept_where_the_pseudoinverse_step_violates
     arm, theta, vertices, active, right = _scene(gap=0.3)  # clearance 0.2 < d_s
     params = jp.controller_params(jnp.float64, max_joint_step=0.5)  # box inactive
     motion = 0.1 * right + jnp.array([0.0, -0.02])  # the end-effector moves toward the obstacle's side
-    rows, bound = damper.damper_rows(arm, theta, vertices, active, params)
-    J = jp.jacobian(arm, theta)
-    plain = jp.pseudoinverse(J, params.damping, params.singular_threshold) @ motion
+    rows, bound, J, plain, _ = _rows_and_qp(arm, theta, vertices, active, motion, params)
     assert np.max(rows @ plain - bound) > 0.01  # the pseudoinverse step breaks a damper
     step, z = _step_and_z(arm, theta, vertices, active, motion, params)
     assert np.max(rows @ step - bound) <= 1e-5  # [length/step], float64, default iterations
     np.testing.assert_allclose(J @ step, motion, atol=1e-6)  # tracking kept exactly (ℓ1 slack unused)
     # Eq. 3 (what posture_step does with a method's z) gives the QP's step back.
     np.testing.assert_allclose(jp.resolve_rates(J, motion, z, params), step, atol=1e-6)
+    # The file's z (the method's body written out, compiled with its gradient) is the method's.
+    method = jax.jit(damper.velocity_damper_velocity)(arm, theta, vertices, active, motion, params)
+    np.testing.assert_allclose(method, z, atol=1e-12)
 
 
 _long_solve = jax.jit(lambda *qp: damper.solve_qp(*qp, iterations=50 * damper.ITERATIONS))
@@ -123,7 +144,7 @@ def test_default_iterations_solve_a_damper_qp_to_tolerance():
     # solver run 50 times longer, checked to meet every constraint and to track.
     arm, theta, vertices, active, right = _scene(gap=0.3)
     motion = 0.1 * right + jnp.array([0.0, -0.02])
-    qp = damper.damper_qp(arm, theta, vertices, active, motion, PARAMS)
+    qp = _rows_and_qp(arm, theta, vertices, active, motion, PARAMS)[-1]
     exact = np.asarray(_long_solve(*qp))
     _, _, A, _, upper, _, high, _ = (np.asarray(a) for a in qp)
     assert np.all(A[:-2] @ exact <= upper[:-2] + 1e-10) and np.all(np.abs(exact) <= high + 1e-12)
@@ -138,7 +159,7 @@ def test_tracking_gives_way_only_where_it_conflicts_with_the_dampers():
     # and tracking cannot all hold; the ℓ1 slack keeps the QP feasible, the dampers and box hold.
     arm, theta, vertices, active, right = _scene(gap=0.2)
     motion = 0.1 * right + jnp.array([0.0, -0.02])
-    qp = damper.damper_qp(arm, theta, vertices, active, motion, PARAMS)
+    qp = _rows_and_qp(arm, theta, vertices, active, motion, PARAMS)[-1]
     exact = np.asarray(_long_solve(*qp))
     _, _, A, _, upper, _, high, _ = (np.asarray(a) for a in qp)
     assert np.all(A[:-2] @ exact <= upper[:-2] + 1e-10) and np.all(np.abs(exact) <= high + 1e-12)
@@ -186,7 +207,8 @@ def test_vmap_equals_a_loop_and_joint_limits_hold():
     motions = 0.05 * jnp.stack([right, -right, right[::-1], jnp.array([0.0, 1.0])])
     batched = jax.jit(jax.vmap(damper.velocity_damper_step, in_axes=(None, 0, None, None, 0, None)))(
         arm, thetas, vertices, active, motions, PARAMS)
-    looped = jnp.stack([_step_and_z(arm, t, vertices, active, m, PARAMS)[0] for t, m in zip(thetas, motions)])
+    step = jax.jit(damper.velocity_damper_step)  # (this arm, with limits, is a pytree of its own)
+    looped = jnp.stack([step(arm, t, vertices, active, m, PARAMS) for t, m in zip(thetas, motions)])
     np.testing.assert_allclose(batched, looped, atol=1e-12)  # float64
     after = thetas + batched
     assert np.all(after >= limits[None, :, 0] - 1e-12) and np.all(after <= limits[None, :, 1] + 1e-12)

@@ -32,18 +32,25 @@ def test_signed_distance_and_escape_terms_match_the_full_function():
     assert sep.sum() > 1000 and (~sep).sum() > 300  # both regimes are exercised
     np.testing.assert_allclose(np.stack([hx, hy], -1)[sep], np.asarray(h)[sep], atol=1e-12)
     np.testing.assert_allclose(np.stack([nx, ny], -1), normal, atol=1e-9)
-    # Overlapping: h is a point the segment and the polygon share.
+    # Overlapping: h is a point the segment and the polygon share (host arrays: no dispatch per index).
+    hx, hy, p0, p1, V = map(np.asarray, (hx, hy, p0, p1, V))
     for i in np.flatnonzero(~sep)[:300]:
         point = Point(float(hx[i]), float(hy[i]))
         seg = LineString([p0[i], p1[i]]) if not np.allclose(p0[i], p1[i]) else Point(p0[i])
         assert seg.distance(point) < 1e-9 and Polygon(np.asarray(V[i])).distance(point) < 1e-9
 
 
+@jax.jit
+def _contact_gradients(a, b, square):
+    """Both fast paths' gradients wrt (p0, p1, vertices), as one program: one compile serves
+    every case (op-by-op eager dispatch compiled each primitive separately)."""
+    return (jax.grad(geometry.signed_distance, argnums=(0, 1, 2))(a, b, square),
+            jax.grad(lambda *x: sum(geometry.escape_terms(*x)), argnums=(0, 1, 2))(a, b, square))
+
+
 def test_fast_paths_have_finite_gradients_at_contact():
     square = jnp.array([[0.0, 0.0], [1.0, 0.0], [1.0, 1.0], [0.0, 1.0]])
     cases = [([1.0, 0.5], [2.0, 0.5]), ([0.5, 0.5], [0.5, 0.5]), ([1.0, 1.0], [2.0, 2.0]), ([0.2, 0.5], [1.5, 0.5])]
     for a, b in cases:
-        a, b = jnp.asarray(a), jnp.asarray(b)
-        for f in (lambda *x: geometry.signed_distance(*x), lambda *x: sum(geometry.escape_terms(*x))):
-            grads = jax.grad(f, argnums=(0, 1, 2))(a, b, square)
-            assert all(np.all(np.isfinite(g)) for g in grads)
+        for grads in _contact_gradients(jnp.asarray(a), jnp.asarray(b), square):
+            assert len(grads) == 3 and all(np.all(np.isfinite(g)) for g in grads)

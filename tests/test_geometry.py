@@ -31,6 +31,8 @@ closest_batch = jax.jit(jax.vmap(geometry.closest_points_segments))
 inside_batch = jax.jit(jax.vmap(geometry.point_in_convex_polygon))
 distance_one = jax.jit(geometry.segment_polygon_distance)
 signed_one = jax.jit(geometry.signed_segment_polygon_distance)
+closest_one = jax.jit(geometry.closest_points_segments)  # one compile per dtype, not per primitive
+orientation_one = jax.jit(geometry.polygon_orientation)
 
 
 # ----------------------------------------------------------------------------- data
@@ -200,7 +202,7 @@ def test_closest_points_of_crossing_segments_is_the_intersection():
         crossing = LineString([p0, p1]).intersection(LineString([q0, q1]))
         if crossing.geom_type != "Point":
             continue
-        s, t = geometry.closest_points_segments(*map(jnp.asarray, (p0, p1, q0, q1)))
+        s, t = closest_one(*map(jnp.asarray, (p0, p1, q0, q1)))
         np.testing.assert_allclose(p0 + float(s) * (p1 - p0), crossing.coords[0], atol=ATOL64)
         np.testing.assert_allclose(q0 + float(t) * (q1 - q0), crossing.coords[0], atol=ATOL64)
         checked += 1
@@ -228,10 +230,10 @@ def test_point_in_convex_polygon_matches_shapely(winding, padded):
 
 def test_polygon_orientation():
     square = np.array([[0.0, 0.0], [1.0, 0.0], [1.0, 1.0], [0.0, 1.0]])
-    assert geometry.polygon_orientation(jnp.asarray(square)) == 1
-    assert geometry.polygon_orientation(jnp.asarray(square[::-1])) == -1
-    assert geometry.polygon_orientation(jnp.asarray(pad(square[::-1], 7))) == -1
-    assert geometry.polygon_orientation(jnp.asarray(square, jnp.float32)).dtype == jnp.float32
+    assert orientation_one(jnp.asarray(square)) == 1
+    assert orientation_one(jnp.asarray(square[::-1])) == -1
+    assert orientation_one(jnp.asarray(pad(square[::-1], 7))) == -1
+    assert orientation_one(jnp.asarray(square, jnp.float32)).dtype == jnp.float32
 
 
 # -------------------------------------------------------------- distance vs shapely
@@ -525,17 +527,23 @@ def test_vmap_equals_loop():
                 np.testing.assert_allclose(rows[i], one, atol=1e-14, rtol=0)
 
 
+# float32 is compiled only here, where both functions are always needed: one program for both
+# (float64 reuses the programs the other tests compiled).
+both_batch = jax.jit(jax.vmap(lambda *args: (*geometry.segment_polygon_distance(*args),
+                                             *geometry.signed_segment_polygon_distance(*args))))
+
+
 def test_float32_matches_float64():
     p0, p1, polygons = make_cases(9, 1500, "ccw", True)
     scale = max(np.abs(p0).max(), np.abs(p1).max(), np.abs(np.stack(polygons)).max())
-    for batched in (distance_batch, signed_batch):
+    both32 = evaluate(both_batch, p0, p1, polygons, np.float32)
+    assert len(both32) == 7 and all(r.dtype == np.float32 for r in both32)
+    for batched, results32 in ((distance_batch, both32[:3]), (signed_batch, both32[3:])):
         results64 = evaluate(batched, p0, p1, polygons, np.float64)
-        results32 = evaluate(batched, p0, p1, polygons, np.float32)
-        assert all(r.dtype == np.float32 for r in results32)
         np.testing.assert_allclose(results32[0], results64[0], atol=ATOL32 * scale, rtol=0)
         if batched is signed_batch:
             np.testing.assert_allclose(np.linalg.norm(results32[3], axis=1), 1, atol=1e-6)
-    s, t = geometry.closest_points_segments(*(jnp.ones(2, jnp.float32) for _ in range(4)))
+    s, t = closest_one(*(jnp.ones(2, jnp.float32) for _ in range(4)))
     assert s.dtype == t.dtype == jnp.float32
 
 

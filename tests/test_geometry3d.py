@@ -416,7 +416,8 @@ def test_translation_moves_the_obstacle():
     velocity, time = rng.normal(size=(n, 3)), 0.7
     p0, p1 = rng.uniform(-3, 3, (n, 3)), rng.uniform(-3, 3, (n, 3))
     batch = g.pad_polyhedra([g.prepare_polyhedron(x) for x in points] * 8, **PAD)
-    moved = jax.tree.map(np.asarray, g.translate_polyhedron(batch, np.tile(velocity * time, (8, 1))))
+    moved = jax.jit(g.translate_polyhedron)(batch, np.tile(velocity * time, (8, 1)))  # one program, not op by op
+    moved = jax.tree.map(np.asarray, moved)
     ends = [jnp.asarray(np.tile(x, (8, 1))) for x in (p0, p1)]
     ours = batch_all(*ends, as_dtype(moved, jnp.float64))
     expected = evaluate(p0, p1, [g.prepare_polyhedron(x + v * time) for x, v in zip(points, velocity)])

@@ -1,4 +1,8 @@
-"""Posture generation: the hand-derived Eq. 18 against autodiff, and the step's invariants."""
+"""Posture generation: the hand-derived Eq. 18 against autodiff, and the step's invariants.
+
+Checks run jitted functions (eagerly, every op compiles on its own), one per shape where tests
+share one: the obstacle-free arm is padded to the polygons' shape, (1, 4, 2).
+"""
 
 import jax
 import jax.numpy as jnp
@@ -8,6 +12,13 @@ import jaxposture as jp
 from jaxposture import posture
 
 SQUARE = jnp.array([[0.0, 0.0], [1.0, 0.0], [1.0, 1.0], [0.0, 1.0]])
+
+
+@jax.jit
+def _eq19_grad_and_eq18(angle, length, pivot, lever, k, O, normal):
+    """d(Eq. 19)/dθ by autodiff and Eq. 18 by hand, in one compiled function."""
+    grad = jax.grad(posture.eq19_squared_distance)(angle, length, pivot, lever, k)
+    return grad, posture.eq18_scaled_gradient(O, lever, normal)
 
 
 def test_eq18_by_hand_matches_grad_of_eq19():
@@ -21,8 +32,7 @@ def test_eq18_by_hand_matches_grad_of_eq19():
         O = length * np.array([np.cos(angle), np.sin(angle)])
         h = pivot - lever / length * O
         d = np.linalg.norm(h - k)
-        grad = jax.grad(posture.eq19_squared_distance)(jnp.asarray(angle), length, pivot, lever, k)
-        by_hand = posture.eq18_scaled_gradient(jnp.asarray(O), lever, jnp.asarray((h - k) / d))
+        grad, by_hand = _eq19_grad_and_eq18(jnp.asarray(angle), length, pivot, lever, k, jnp.asarray(O), jnp.asarray((h - k) / d))
         np.testing.assert_allclose(by_hand, grad / (d * length), rtol=1e-9, atol=1e-12)
 
 
@@ -56,20 +66,23 @@ def test_eq18_matches_derivative_of_the_true_distance():
         checked += 1
 
 
+_escape_angles = jax.jit(posture.escape_angles)
+
+
 def test_escape_turns_the_link_away_and_is_zero_beyond_ds():
     pivot = jnp.array([3.0, 1.5])
     orientation = jnp.array([1.6, 0.6])  # link from (1.4, 0.9) up to (3, 1.5), right of the square
     vertices = SQUARE[None]
     active = jnp.array([True])
-    angles, d = posture.escape_angles(pivot, orientation, vertices, active, 0.0, 0.7, jnp.radians(10.0))
+    angles, d = _escape_angles(pivot, orientation, vertices, active, 0.0, 0.7, jnp.radians(10.0))
     np.testing.assert_allclose(d, 0.4, atol=1e-12)
     # Turning by the escape angle about the pivot increases the distance.
     new = posture._rotate(orientation, angles[0])
     assert angles[0] > 0
-    assert jp.segment_polygon_distance(pivot - new, pivot, SQUARE)[0] > 0.4 + 0.01
-    far, _ = posture.escape_angles(pivot, orientation, vertices, active, 0.0, 0.3, jnp.radians(10.0))
+    assert _distance(pivot - new, pivot, SQUARE)[0] > 0.4 + 0.01
+    far, _ = _escape_angles(pivot, orientation, vertices, active, 0.0, 0.3, jnp.radians(10.0))
     assert far[0] == 0.0
-    inactive, d_inactive = posture.escape_angles(pivot, orientation, vertices, jnp.array([False]), 0.0, 0.7, 0.17)
+    inactive, d_inactive = _escape_angles(pivot, orientation, vertices, jnp.array([False]), 0.0, 0.7, 0.17)
     assert inactive[0] == 0.0 and jnp.isinf(d_inactive[0])
 
 
@@ -85,15 +98,24 @@ def _scene_arm():
     return arm, theta
 
 
+@jax.jit
+def _rotations_and_z(arm, theta, vertices, active, motion, params):
+    """desired_rotations' Δθ̃ and posture_velocity's z, in one compiled function."""
+    rotations, _ = jp.desired_rotations(arm, theta, vertices, active, motion, params)
+    return rotations, jp.posture_velocity(arm, theta, vertices, active, motion, params)
+
+
+_end_effector = jax.jit(jp.end_effector)
+
+
 def test_without_obstacles_distal_links_keep_their_orientation_and_the_base_stays():
     arm, theta = _scene_arm()
-    obstacles = jp.no_obstacles(jnp.float64)
+    obstacles = jp.no_obstacles(jnp.float64, num_vertices=4)
     motion = jnp.array([-0.02, 0.01])
-    rotations, _ = jp.desired_rotations(arm, theta, obstacles.vertices, obstacles.active, motion, jp.controller_params(jnp.float64))
+    rotations, z = _rotations_and_z(arm, theta, obstacles.vertices, obstacles.active, motion, jp.controller_params(jnp.float64))
     np.testing.assert_allclose(rotations[2:], 0.0)
     # θ + z puts the end-effector (to first order) at x_e + ẋ_e, with the base where it was.
-    z = jp.posture_velocity(arm, theta, obstacles.vertices, obstacles.active, motion, jp.controller_params(jnp.float64))
-    moved = jp.end_effector(arm, theta + z) - jp.end_effector(arm, theta)
+    moved = _end_effector(arm, theta + z) - _end_effector(arm, theta)
     np.testing.assert_allclose(moved, motion, atol=1e-3)
 
 
@@ -104,9 +126,9 @@ def test_padded_obstacles_never_act():
     poly = near[None, :] + 0.1 * jnp.array([[0.0, 0.0], [1.0, 0.0], [1.0, 1.0], [0.0, 1.0]])
     params = jp.controller_params(jnp.float64)
     motion = jnp.array([0.01, 0.0])
-    z_active = jp.posture_velocity(arm, theta, poly[None], jnp.array([True]), motion, params)
-    z_padded = jp.posture_velocity(arm, theta, poly[None], jnp.array([False]), motion, params)
-    z_none = jp.posture_velocity(arm, theta, jp.no_obstacles(jnp.float64).vertices, jnp.array([False]), motion, params)
+    z_active = _rotations_and_z(arm, theta, poly[None], jnp.array([True]), motion, params)[1]
+    z_padded = _rotations_and_z(arm, theta, poly[None], jnp.array([False]), motion, params)[1]
+    z_none = _rotations_and_z(arm, theta, jp.no_obstacles(jnp.float64, num_vertices=4).vertices, jnp.array([False]), motion, params)[1]
     assert not np.allclose(z_active, z_none)
     np.testing.assert_allclose(z_padded, z_none, atol=1e-15)
 

@@ -2,6 +2,9 @@
 
 Most checks use spheres as the obstacle (exact and trivial distance), through the ``distance``
 argument; the convex-polyhedron path of geometry3d is checked at the end.
+
+The suite is compile-bound: device work goes through module-level jitted functions (eager calls
+compile op by op), except where a test compares against eager on purpose.
 """
 
 import functools
@@ -53,9 +56,13 @@ velocity = jax.jit(functools.partial(posture3d.posture_velocity, distance=sphere
 orientations = jax.jit(functools.partial(posture3d.desired_orientations, distance=sphere_terms))
 clearance = jax.jit(functools.partial(posture3d.clearance, distance=sphere_terms))
 joint_angles = jax.jit(spatial.joint_angles)
+joint_positions = jax.jit(spatial.joint_positions)
+link_vectors = jax.jit(spatial.link_vectors)
+end_effector = jax.jit(spatial.end_effector)
 link_distance = jax.jit(lambda p0, p1, s: jax.vmap(sphere_terms, in_axes=(None, None, 0))(p0, p1, s)[0])
 
 
+@functools.partial(jax.jit, static_argnames="link")
 def _beside(arm, theta, link, offset, radius=0.2):
     """Two spheres: one ``offset`` off the middle of ``link`` (0-based), perpendicular, one far."""
     H = spatial.joint_positions(arm, theta)
@@ -72,6 +79,17 @@ def _grad_eq19(angles, pivot, lever, k):
     return jax.grad(posture3d.eq23_squared_distance)(angles, pivot, lever, k)
 
 
+_directions = jax.jit(jax.vmap(spatial.direction))
+
+
+@jax.jit
+@functools.partial(jax.vmap, in_axes=(0, 0, 0, 0))
+def _eq23_by_hand(orientation, lever, normal, axis):
+    """Eq. 23 by hand and the tilt axis the velocity uses, for a batch (one program)."""
+    used = posture3d.tilt_axis(orientation, jnp.array([1.0, 0, 0]))
+    return posture3d.eq23_scaled_gradient(orientation, lever, normal, axis), used
+
+
 def test_eq23_by_hand_matches_grad_of_the_rotated_distance():
     rng = np.random.default_rng(0)
     m = 200
@@ -80,16 +98,16 @@ def test_eq23_by_hand_matches_grad_of_the_rotated_distance():
     pivot, k = rng.normal(size=(m, 3)), 3 * rng.normal(size=(m, 3))
     lever = rng.uniform(0.0, 1.0, m) * length
     grad = _grad_eq19(jnp.asarray(angles), jnp.asarray(pivot), jnp.asarray(lever), jnp.asarray(k))
-    for i in range(m):
-        O = length[i] * np.asarray(spatial.direction(angles[i, 0], angles[i, 1]))
-        h = pivot[i] - lever[i] / length[i] * O
-        d = np.linalg.norm(h - k[i])
-        axis = np.array([-np.sin(angles[i, 0]), np.cos(angles[i, 0]), 0.0])  # R_z(θ̃_1) ŷ
-        by_hand = posture3d.eq23_scaled_gradient(O, lever[i], (h - k[i]) / d, axis)
-        np.testing.assert_allclose(by_hand * d * length[i], grad[i], rtol=1e-9, atol=1e-12)
-        # The axis the velocity uses agrees away from the pole, to the √ε / sin θ̃_2 of its blend.
-        used = posture3d.tilt_axis(jnp.asarray(O), jnp.array([1.0, 0, 0]))
-        np.testing.assert_allclose(used, axis, atol=1e-6)
+    # All m at once (elementwise, as one at a time): O, h, d and the axis on the host.
+    O = length[:, None] * np.asarray(_directions(jnp.asarray(angles[:, 0]), jnp.asarray(angles[:, 1])))
+    h = pivot - (lever / length)[:, None] * O
+    d = np.linalg.norm(h - k, axis=1)
+    axis = np.stack([-np.sin(angles[:, 0]), np.cos(angles[:, 0]), np.zeros(m)], axis=1)  # R_z(θ̃_1) ŷ
+    by_hand, used = _eq23_by_hand(jnp.asarray(O), jnp.asarray(lever), jnp.asarray((h - k) / d[:, None]),
+                                  jnp.asarray(axis))
+    np.testing.assert_allclose(by_hand * (d * length)[:, None], grad, rtol=1e-9, atol=1e-12)
+    # The axis the velocity uses agrees away from the pole, to the √ε / sin θ̃_2 of its blend.
+    np.testing.assert_allclose(used, axis, atol=1e-6)
 
 
 def test_eq23_matches_derivative_of_the_true_sphere_distance():
@@ -98,23 +116,26 @@ def test_eq23_matches_derivative_of_the_true_sphere_distance():
     sphere = (jnp.array([0.3, -0.2, 0.5]), jnp.asarray(0.4))
 
     @jax.jit
-    def d_sq_grad(angles, length, pivot):
+    def terms(angles, length, pivot):
+        """d, Eq. 23 by hand and autodiff's ∂(d²)/∂θ̃, in one program."""
         def d_sq(a):
             return sphere_terms(pivot - length * spatial.direction(a[0], a[1]), pivot, sphere)[0] ** 2
-        return jax.grad(d_sq)(angles)
+
+        O = length * spatial.direction(angles[0], angles[1])
+        d, h, normal = sphere_terms(pivot - O, pivot, sphere)
+        axis = jnp.array([-jnp.sin(angles[0]), jnp.cos(angles[0]), 0.0])
+        by_hand = posture3d.eq23_scaled_gradient(O, jnp.linalg.norm(pivot - h), normal, axis) * d * length
+        return d, by_hand, jax.grad(d_sq)(angles)
 
     checked = 0
     while checked < 50:
         pivot = jnp.asarray(rng.uniform(-2, 2, 3))
         length = rng.uniform(0.5, 2.0)
         angles = jnp.asarray([rng.uniform(-np.pi, np.pi), rng.uniform(0.1, np.pi - 0.1)])
-        O = length * spatial.direction(angles[0], angles[1])
-        d, h, normal = sphere_terms(pivot - O, pivot, sphere)
+        d, by_hand, d_sq_grad = terms(angles, length, pivot)
         if d < 0.05:
             continue
-        axis = jnp.array([-jnp.sin(angles[0]), jnp.cos(angles[0]), 0.0])
-        by_hand = posture3d.eq23_scaled_gradient(O, jnp.linalg.norm(pivot - h), normal, axis) * d * length
-        np.testing.assert_allclose(by_hand, d_sq_grad(angles, length, pivot), rtol=1e-6, atol=1e-9)
+        np.testing.assert_allclose(by_hand, d_sq_grad, rtol=1e-6, atol=1e-9)
         checked += 1
 
 
@@ -128,28 +149,29 @@ def test_without_obstacles_and_motion_the_posture_is_kept(straight):
 
 def test_without_obstacles_the_distal_links_keep_their_orientation_and_the_base_stays():
     motion = jnp.array([-0.02, 0.01, 0.015])
-    O_d, closest = orientations(ARM, THETA, NOWHERE, jnp.array([True, True]), motion, PARAMS)
-    O = spatial.link_vectors(ARM, THETA)
+    O_d, closest = map(np.asarray, orientations(ARM, THETA, NOWHERE, jnp.array([True, True]), motion, PARAMS))
+    O = np.asarray(link_vectors(ARM, THETA))  # host arithmetic below: no op compiles
     np.testing.assert_allclose(O_d[2:], O[2:], atol=1e-14)
-    np.testing.assert_allclose(jnp.linalg.norm(O_d, axis=1), ARM.lengths, atol=1e-12)
+    np.testing.assert_allclose(np.linalg.norm(O_d, axis=1), ARM.lengths, atol=1e-12)
     assert np.all(np.isinf(closest[:2])) and np.all(closest[2:] > 50)
     z = velocity(ARM, THETA, NOWHERE, jnp.array([True, True]), motion, PARAMS)
+    theta_z = np.asarray(THETA) + np.asarray(z)
     # θ + z realises the translated posture: the end-effector moves by ẋ_e, the base stays.
-    moved = spatial.end_effector(ARM, THETA + z) - spatial.end_effector(ARM, THETA)
+    moved = np.asarray(end_effector(ARM, theta_z)) - np.asarray(end_effector(ARM, THETA))
     np.testing.assert_allclose(moved, motion, atol=1e-7)
-    np.testing.assert_allclose(spatial.link_vectors(ARM, THETA + z)[2:], O[2:], atol=1e-7)
+    np.testing.assert_allclose(np.asarray(link_vectors(ARM, theta_z))[2:], O[2:], atol=1e-7)
 
 
 @pytest.mark.parametrize("link", [4, 6])
 def test_a_link_near_an_obstacle_turns_away(link):
     spheres = _beside(ARM, THETA, link, offset=0.2)
     active = jnp.array([True, True])
-    H = spatial.joint_positions(ARM, THETA)
+    H = np.asarray(joint_positions(ARM, THETA))  # host arithmetic below: no op compiles
     O = H[1:] - H[:-1]
-    O_d, closest = orientations(ARM, THETA, spheres, active, jnp.zeros(3), PARAMS)
+    O_d, closest = map(np.asarray, orientations(ARM, THETA, spheres, active, jnp.zeros(3), PARAMS))
     # The link is first translated by ẋ_{i+1} = Σ_{j>i} (O_j - O_j^d) (Eq. 5 with ẋ_e = 0),
     # then turned about its distal end.
-    pivot = H[link + 1] + jnp.sum(O[link + 1:] - O_d[link + 1:], axis=0)
+    pivot = H[link + 1] + np.sum(O[link + 1:] - O_d[link + 1:], axis=0)
     before = link_distance(pivot - O[link], pivot, spheres)[0]
     after = link_distance(pivot - O_d[link], pivot, spheres)[0]
     np.testing.assert_allclose(closest[link], before, atol=1e-12)
@@ -186,7 +208,7 @@ def test_values_and_gradients_are_finite_at_contact_inside_at_ds_and_straight():
             assert all(np.all(np.isfinite(x)) for x in jax.tree.leaves(g_params)), offset
         assert np.isfinite(g_params.safe_distance)
     # Centre exactly on the link axis (no direction from h - k): the fallback normal acts.
-    H = spatial.joint_positions(ARM, THETA)
+    H = np.asarray(joint_positions(ARM, THETA))
     on_axis = _spheres([(H[4] + H[5]) / 2, [0.0, 0.0, 100.0]], [0.1, 0.1])
     assert np.all(np.isfinite(velocity(ARM, THETA, on_axis, jnp.array([True, True]), jnp.zeros(3), PARAMS)))
     assert all(np.all(np.isfinite(x)) for x in jax.tree.leaves(_loss_grad(THETA, on_axis, PARAMS)))
@@ -222,10 +244,10 @@ step = jax.jit(posture3d.spatial_posture_step, static_argnames=("method", "dista
 
 @pytest.mark.parametrize("method", ["posture", "pseudoinverse"])
 def test_step_tracks_the_target_and_stays_in_the_limits(method):
-    limits = jnp.broadcast_to(jnp.array([[-0.7, 0.7], [-0.9, 0.9]]), (7, 2, 2))
-    arm = spatial.SpatialArm(lengths=ARM.lengths, base=ARM.base, joint_limits=limits)
-    target = spatial.end_effector(arm, THETA)
-    next_target = target + jnp.array([0.01, -0.01, 0.005])
+    limits = np.broadcast_to(np.array([[-0.7, 0.7], [-0.9, 0.9]]), (7, 2, 2))  # host arithmetic: no op compiles
+    arm = spatial.SpatialArm(lengths=ARM.lengths, base=ARM.base, joint_limits=jnp.asarray(limits))
+    target = np.asarray(end_effector(arm, THETA))
+    next_target = target + np.array([0.01, -0.01, 0.005])
     spheres = _beside(arm, THETA, 4, offset=0.1)
     active = jnp.array([True, True])
     theta_next, info = step(
@@ -234,11 +256,12 @@ def test_step_tracks_the_target_and_stays_in_the_limits(method):
     assert theta_next.shape == (7, 2) and info.z.shape == (7, 2) and info.end_effector_motion.shape == (3,)
     # Eq. 3 is first order: the null-space share drifts the tip by O(|Δθ|²), |Δθ_i| ≤ 2°.
     drift = 3e-3 if method == "posture" else 1e-4
-    np.testing.assert_allclose(spatial.end_effector(arm, theta_next), next_target, atol=drift)
-    assert np.max(np.abs(info.joint_step)) <= PARAMS.max_joint_step + 1e-12
+    np.testing.assert_allclose(end_effector(arm, theta_next), next_target, atol=drift)
+    assert np.max(np.abs(info.joint_step)) <= float(PARAMS.max_joint_step) + 1e-12
+    theta_next = np.asarray(theta_next)
     assert np.all(theta_next >= limits[..., 0]) and np.all(theta_next <= limits[..., 1])
     # The posture velocity's θ^d = θ + z is clipped into the limits too.
-    desired = THETA + info.z
+    desired = np.asarray(THETA) + np.asarray(info.z)
     assert np.all(desired >= limits[..., 0] - 1e-12) and np.all(desired <= limits[..., 1] + 1e-12)
     if method == "posture":
         assert np.any(np.abs(desired) == 0.7), "here the unclipped θ^d_1 leaves the limits"

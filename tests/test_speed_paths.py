@@ -32,19 +32,24 @@ def _pairs(n=3000, seed=0):
 
 def test_turning_terms_match_escape_terms():
     p0, p1, V = _pairs()
-    d, lever, sine_num, sine_den = jax.jit(jax.vmap(geometry._turning_terms))(p0, p1, V)
-    ed, hx, hy, nx, ny = jax.jit(jax.vmap(geometry.escape_terms))(p0, p1, V)
+    d, lever, sine_num, sine_den = map(np.asarray, jax.jit(jax.vmap(geometry._turning_terms))(p0, p1, V))
+    ed, hx, hy, nx, ny = map(np.asarray, jax.jit(jax.vmap(geometry.escape_terms))(p0, p1, V))
+    p0, p1 = np.asarray(p0), np.asarray(p1)  # the checks below on the host, not op by op in JAX
     np.testing.assert_allclose(d, ed, atol=1e-12)  # float64
     sep = np.asarray(ed > 1e-9)
     assert sep.sum() > 1000 and (~sep).sum() > 300  # both regimes are exercised
     assert np.all((lever >= 0) & (lever <= 1))
-    s = np.asarray(p1 - p0)
-    h = np.asarray(p1) - np.asarray(lever)[:, None] * s  # h = p1 - lever s
+    s = p1 - p0
+    h = p1 - lever[:, None] * s  # h = p1 - lever s
     np.testing.assert_allclose(h, np.stack([hx, hy], -1), atol=1e-9)
     length = np.linalg.norm(s, axis=1)
     line = length > 0
     sine = (s[:, 0] * ny - s[:, 1] * nx) / np.where(line, length, 1.0)  # ŝ × n̂
-    np.testing.assert_allclose((sine_num / sine_den)[line], sine[line], atol=1e-9)
+    np.testing.assert_allclose(sine_num[line] / sine_den[line], sine[line], atol=1e-9)
+
+
+# One compiled program per dtype for all the contact cases (eager dispatch compiled every primitive).
+_turning_gradient = jax.jit(jax.grad(lambda *x: sum(geometry._turning_terms(*x)), argnums=(0, 1, 2)))
 
 
 @pytest.mark.parametrize("dtype", [jnp.float32, jnp.float64])
@@ -54,8 +59,8 @@ def test_turning_terms_have_finite_gradients_at_contact(dtype):
              ([0.2, 0.5], [1.5, 0.5]), ([2.0, 1.0], [2.0, 1.0]), ([1.0, 2.0], [3.0, 0.0])]  # fmt: skip
     for a, b in cases:
         a, b = jnp.asarray(a, dtype), jnp.asarray(b, dtype)
-        grads = jax.grad(lambda *x: sum(geometry._turning_terms(*x)), argnums=(0, 1, 2))(a, b, square)
-        assert all(np.all(np.isfinite(g)) for g in grads), (a, b)
+        grads = _turning_gradient(a, b, square)
+        assert all(g.dtype == dtype and np.all(np.isfinite(g)) for g in grads), (a, b)
 
 
 def _reference_escape_angles(pivot, orientation, vertices, active, radius, safe_distance, rotation_step):
@@ -92,15 +97,23 @@ def test_escape_angles_match_eq18_from_escape_terms(dtype, atol):
     np.testing.assert_allclose(fast[0], reference[0], atol=atol)  # angles up to 2 Δω = 0.34 rad
 
 
+@jax.jit
+def _wrap_both(x):
+    """Both wraps and the fast one's derivative, as one program (as the control step runs them,
+    compiled; eager dispatch compiled every primitive separately)."""
+    return posture._wrap_by_rounding(x), posture.wrap_angle(x), jax.vmap(jax.grad(posture._wrap_by_rounding))(x)
+
+
 @pytest.mark.parametrize("dtype", [jnp.float32, jnp.float64])
 def test_wrap_by_rounding_matches_wrap_angle(dtype):
     pi = float(np.asarray(np.pi, dtype))  # π rounded to dtype
     x = jnp.asarray(np.concatenate([np.linspace(-20, 20, 40001), [np.pi, -np.pi, pi, -pi, 0.0]]), dtype)
-    fast, reference = posture._wrap_by_rounding(x), posture.wrap_angle(x)
+    fast, reference, slope = _wrap_both(x)
+    assert fast.dtype == reference.dtype == dtype
     gap = np.abs(np.asarray(fast, np.float64) - np.asarray(reference, np.float64))
     gap = np.minimum(gap, 2 * np.pi - gap)  # equal as angles (±π are the same angle)
     np.testing.assert_array_less(gap, 8 * np.finfo(dtype).eps * 20)
     assert np.all((np.asarray(fast) > -pi) & (np.asarray(fast) <= pi))  # (-π, π]
     small = np.abs(np.asarray(x)) < 3.0
     np.testing.assert_array_equal(np.asarray(fast)[small], np.asarray(x)[small])  # exact there
-    np.testing.assert_array_equal(jax.vmap(jax.grad(posture._wrap_by_rounding))(x), 1.0)
+    np.testing.assert_array_equal(slope, 1.0)

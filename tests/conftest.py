@@ -49,15 +49,18 @@ _GROUPS = {
     "test_singular.py": "tune-gradient",  # tune.loss_and_grad at test_tune.py's scene shapes
     "test_tune.py": "tune-gradient",
     "test_properties.py": "tune-gradient",  # the same loss gradient, and test_singular.py's step shapes
+    "test_rollout.py": "fig6-60-steps",  # the short Fig. 6 episode, float64, as one compiled rollout
+    "test_batch.py": "fig6-60-steps",
 }
-# Rough CPU seconds per file on a 2-core machine (measured); groups are queued longest first.
+# Rough seconds per file on a 2-core machine (measured with both workers busy); groups are queued
+# longest first. Unlisted files count 5.
 _COST = {
-    "test_spatial_scenes.py": 75, "test_geometry.py": 63, "test_baselines3d.py": 56, "test_singular.py": 49,
-    "test_rollout.py": 44, "test_baselines.py": 43, "test_damper.py": 43, "test_batch.py": 33,
-    "test_readme.py": 45, "test_suite3d.py": 30, "test_speed_paths.py": 27, "test_compare.py": 24,
-    "test_posture.py": 24, "test_posture3d.py": 23, "test_geometry3d.py": 23, "test_fast_paths.py": 20,
-    "test_derivatives.py": 18, "test_properties.py": 15, "test_tune.py": 14, "test_joint_limits.py": 13,
-    "test_scenes.py": 12,
+    "test_spatial_scenes.py": 60, "test_geometry.py": 54, "test_properties.py": 40, "test_baselines3d.py": 36,
+    "test_baselines.py": 33, "test_damper.py": 30, "test_readme.py": 28, "test_batch.py": 27, "test_rollout.py": 26,
+    "test_geometry3d.py": 24, "test_compare.py": 21, "test_suite3d.py": 19, "test_posture3d.py": 19,
+    "test_derivatives.py": 18, "test_speed_paths.py": 16, "test_singular.py": 13, "test_joint_limits.py": 13,
+    "test_posture.py": 12, "test_scenes.py": 12, "test_tune.py": 12, "test_cli.py": 9, "test_fast_paths.py": 9,
+    "test_kinematics.py": 9,
 }
 
 

@@ -56,7 +56,9 @@ def test_scenes_are_reproducible_and_round_trip_through_toml(families, tmp_path)
 
 
 def test_compare_on_a_3d_family_is_what_single_rollouts_give():
-    methods = ("posture", "pseudoinverse")  # the baselines' 3-D steps: tests/test_baselines3d.py
+    # The paper's method (the plain pseudoinverse runs through the same code in the CLI test
+    # below; the baselines' 3-D steps: tests/test_baselines3d.py).
+    methods = ("posture",)
     rows, success = compare.compare(("crossing3d",), 2, LINKS, STEPS, methods, seed=11)
     scenarios = suite.make_family("crossing3d", 2, seed=11, num_links=LINKS, steps=STEPS)
     stacked = suite.stack_scenes(scenarios)

@@ -3,7 +3,8 @@
 float64 is enabled so that oracles can be matched tightly; tests that check
 float32 behaviour cast their inputs explicitly and state a float32 tolerance.
 
-The suite is compile-bound (XLA compiles take ~3/4 of it), so it shares compiled programs:
+The suite is compile-bound (tracing and XLA compiles take ~3/4 of it), so it shares compiled
+programs:
 - across processes: one persistent compilation cache per run (JAX's own, in a fresh temporary
   folder made by the controlling process, inherited by the xdist workers and by the README
   example's subprocess, removed at the end), so a program that one worker compiled is loaded,

@@ -324,7 +324,40 @@ def _held(primals):
     return tuple(jax.lax.stop_gradient(x) for x in primals)
 
 
-def _contact(p0: Array, p1: Array, vertices: Array, levers: bool = False):
+def _orientation(vx, vy) -> Array:
+    """+1 for a counter-clockwise polygon, -1 for clockwise, from its V vertex coordinates."""
+    V = len(vx)
+    area = sum(vx[i] * vy[(i + 1) % V] - vy[i] * vx[(i + 1) % V] for i in range(V))
+    return jnp.where(area >= 0, 1.0, -1.0).astype(area.dtype)
+
+
+def _edge_terms(ex, ey, orient):
+    """|e|², 1 / |e|² and the outward unit normal (e_y, -e_x) / |e| (counter-clockwise; flipped
+    for clockwise) of edges e (0 for padding edges), elementwise."""
+    e_sq = ex * ex + ey * ey
+    e_inv = _inv(_sqrt(e_sq))
+    return e_sq, _inv(e_sq), orient * ey * e_inv, -orient * ex * e_inv
+
+
+def _edge_rows(vertices: Array) -> tuple[Array, ...]:
+    """What the polygons alone give :func:`_contact`, for polygons (P, V, 2): six (V, P) arrays,
+    edge-major: edge e_i = v_{i+1} - v_i (x, y), |e_i|², 1 / |e_i|², outward unit normal (x, y).
+
+    For callers that ``vmap`` a distance over the P polygons (``in_axes=1``). Computed per polygon
+    inside the vmap, each of the V terms that ends in a division or square root is a kernel of its
+    own (XLA does not copy those into their several users); here one (V, P) array is one kernel,
+    edge-major so that the row of an edge is contiguous. The same operations in the same order as
+    :func:`_contact`'s own: the same values, to the bit.
+    """
+    assert vertices.ndim == 3 and vertices.shape[1] >= 3 and vertices.shape[2] == 2, (
+        f"vertices must have shape (P, V >= 3, 2), got {vertices.shape}"
+    )
+    vx, vy = jnp.moveaxis(vertices[..., 0], -1, 0), jnp.moveaxis(vertices[..., 1], -1, 0)  # (V, P)
+    ex, ey = jnp.roll(vx, -1, axis=0) - vx, jnp.roll(vy, -1, axis=0) - vy
+    return (ex, ey, *_edge_terms(ex, ey, _orientation(vx, vy)[None]))
+
+
+def _contact(p0: Array, p1: Array, vertices: Array, levers: bool = False, edges=None):
     """The distance computation shared by both distance functions, written for speed.
 
     The loop over the V edges is unrolled in Python and every quantity is a scalar per edge, so
@@ -341,6 +374,8 @@ def _contact(p0: Array, p1: Array, vertices: Array, levers: bool = False):
     candidate's edge and kind are recovered from its index by comparisons): XLA does not
     duplicate such "expensive" operations, so each one with several users becomes a kernel of
     its own.
+
+    ``edges``: the polygon's :func:`_edge_rows` (six (V,) arrays), when the caller made them.
 
     With ``levers`` (for :func:`_turning_terms`), a seventh output (lever, moment, lever_common):
     h = p1 - lever s and moment = s × (h - k) for the closest pair, and the lever of ``common``,
@@ -363,17 +398,13 @@ def _contact(p0: Array, p1: Array, vertices: Array, levers: bool = False):
     sx, sy = bx - ax, by - ay
     s_sq = sx * sx + sy * sy
     s_inv_sq = _inv(s_sq)
-    # The polygon alone: edge e_i = v_{i+1} - v_i, 1 / |e_i|², and the outward unit normal
-    # (e_y, -e_x) / |e_i| (counter-clockwise; flipped for clockwise). Padding edges get 0.
-    area = sum(vx[i] * vy[(i + 1) % V] - vy[i] * vx[(i + 1) % V] for i in range(V))
-    orient = jnp.where(area >= 0, 1.0, -1.0).astype(dtype)
-    ex = [vx[(i + 1) % V] - vx[i] for i in range(V)]
-    ey = [vy[(i + 1) % V] - vy[i] for i in range(V)]
-    e_sq = [ex[i] * ex[i] + ey[i] * ey[i] for i in range(V)]
-    e_inv_sq = [_inv(e) for e in e_sq]
-    e_inv = [_inv(_sqrt(e)) for e in e_sq]
-    nx = [orient * ey[i] * e_inv[i] for i in range(V)]
-    ny = [-orient * ex[i] * e_inv[i] for i in range(V)]
+    if edges is None:  # the polygon alone, per edge (see _edge_rows)
+        orient = _orientation(vx, vy)
+        ex = [vx[(i + 1) % V] - vx[i] for i in range(V)]
+        ey = [vy[(i + 1) % V] - vy[i] for i in range(V)]
+        e_sq, e_inv_sq, nx, ny = (list(t) for t in zip(*(_edge_terms(ex[i], ey[i], orient) for i in range(V))))
+    else:
+        ex, ey, e_sq, e_inv_sq, nx, ny = ([rows[i] for i in range(V)] for rows in edges)
 
     def dist_sq(px, py, qx, qy, dx, dy, inv_sq):
         t = jnp.clip(((px - qx) * dx + (py - qy) * dy) * inv_sq, 0.0, 1.0)
@@ -700,7 +731,7 @@ def _turning_values(p0, p1, contact):
 
 
 @jax.custom_jvp
-def _turning_terms(p0: Array, p1: Array, vertices: Array) -> tuple[Array, Array, Array, Array]:
+def _turning_terms(p0: Array, p1: Array, vertices: Array, edges=None) -> tuple[Array, Array, Array, Array]:
     """What turning the segment about p1 needs (Eq. 18): (d, lever, sine_num, sine_den).
 
     d is :func:`escape_terms`' signed distance; its witness point on the segment is
@@ -710,15 +741,19 @@ def _turning_terms(p0: Array, p1: Array, vertices: Array) -> tuple[Array, Array,
     The division is left to the caller, so that a kernel can end with it (see
     ``posture.escape_angles``). Separated, ŝ × n̂ = s × (h - k) / (|s| d); otherwise n̂ is the
     escape axis and ŝ × n̂ = s × n̂ / |s|.
+
+    ``edges``: optionally the polygon's :func:`_edge_rows` (six (V,) arrays), made by the caller
+    for all its polygons at once. It only saves work: derivatives come from ``vertices``.
     """
-    return _turning_values(p0, p1, _contact(p0, p1, vertices, levers=True))[0]
+    return _turning_values(p0, p1, _contact(p0, p1, vertices, levers=True, edges=edges))[0]
 
 
 @_turning_terms.defjvp
 def _turning_terms_jvp(primals, tangents):
     held = _held(primals)
-    values, separated, positive = _turning_values(held[0], held[1], _contact(*held, levers=True))
-    selection = _selection(*held)
+    values, separated, positive = _turning_values(held[0], held[1], _contact(*held[:3], levers=True, edges=held[3]))
+    selection = _selection(*held[:3])
+    primals, tangents = primals[:3], tangents[:3]  # edges are a function of the vertices
 
     def outputs(a, b, v):
         f = _pair_formula(a, b, v, selection)

@@ -14,7 +14,7 @@ from __future__ import annotations
 import jax
 import jax.numpy as jnp
 
-from .geometry import _turning_terms
+from .geometry import _turning_terms, _edge_rows
 from .kinematics import PlanarArm, absolute_angles, joint_positions, link_vectors
 from .params import ControllerParams
 
@@ -102,8 +102,9 @@ def escape_angles(
       (P,) escape angles [rad] and (P,) signed distances d_ij (negative when penetrating).
     """
     proximal = pivot - orientation
-    per_polygon = jax.vmap(_turning_terms, in_axes=(None, None, 0))
-    dist, lever, sine_num, sine_den = per_polygon(proximal, pivot, vertices)
+    # The polygons' edge terms once for all of them (a few kernels, not a few per vertex), edge-major.
+    per_polygon = jax.vmap(_turning_terms, in_axes=(None, None, 0, 1))
+    dist, lever, sine_num, sine_den = per_polygon(proximal, pivot, vertices, _edge_rows(vertices))
     d = dist - radius
     # Eq. (20); departs for d < 0 (penetration): the factor is held at its maximum, 1, instead
     # of falling again, so a link inside an obstacle keeps escaping at the full rate.

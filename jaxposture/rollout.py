@@ -98,6 +98,7 @@ class Trajectory(NamedTuple):
     joint_speed: jax.Array
 
 
+@jax.jit  # traced once for both its calls in a rollout (step 0 and every step), not twice
 def _measure(scene: Scene, theta: jax.Array, k: jax.Array) -> tuple[jax.Array, jax.Array]:
     obstacles = scene.obstacles.at(k * scene.dt)
     if isinstance(scene.arm, SpatialArm):
@@ -143,7 +144,7 @@ def rollout(
     Returns:
       (summary, trajectory), trajectory None when ``keep_trajectory`` is False.
     """
-    c0, e0 = _measure(scene, scene.theta0, jnp.asarray(0))
+    c0, e0 = _measure(scene, scene.theta0, jnp.zeros((), jnp.int32))
     first0 = jnp.where(c0 <= 0, 0, -1)
     start = Summary(c0, e0, first0, jnp.zeros((), c0.dtype), jnp.asarray(-1))
 

@@ -52,6 +52,8 @@ _GROUPS = {
     "test_properties.py": "tune-gradient",  # the same loss gradient, and test_singular.py's step shapes
     "test_rollout.py": "fig6-60-steps",  # the short Fig. 6 episode, float64, as one compiled rollout
     "test_batch.py": "fig6-60-steps",
+    "test_scenes.py": "cli-rollouts",  # runner._rollout on the built-in Fig. 5 and Fig. 6 files
+    "test_cli.py": "cli-rollouts",
 }
 # Rough seconds per file on a 2-core machine (measured with both workers busy); groups are queued
 # longest first. Unlisted files count 5.

@@ -82,19 +82,24 @@ import jax, jax.numpy as jnp, numpy as np
 jax.config.update("jax_enable_x64", True)
 from jaxposture import batch, config
 assert len(jax.devices()) == 4, jax.devices()
-s = dataclasses.replace(config.load(sys.argv[1]), steps=30)
+s = dataclasses.replace(config.load(sys.argv[1]), steps=60)
 scene, params = config.build_scene(s, jnp.float64), config.build_params(s, jnp.float64)
-g = batch.grid(params, safe_distance=np.linspace(0.1, 0.8, 6))
-many, _ = batch.batch_rollout(scene, g)                       # over the 4 devices
-one, _ = batch.batch_rollout(scene, g, mesh=batch.device_mesh(jax.devices()[:1]))
-print(json.dumps({"many": [x.tolist() for x in many], "one": [x.tolist() for x in one]}))
+g = batch.grid(params, safe_distance=[0.1, 0.3, 0.6], rotation_step=np.radians([5.0, 20.0]))
+many, _ = batch.batch_rollout(scene, g, keep_trajectory=True)  # over the 4 devices
+print(json.dumps([x.tolist() for x in many]))
 """
 
 
-def test_sharded_over_four_cpu_devices_equals_one_device():
+def test_sharded_over_four_cpu_devices_equals_one_device(short):
+    """The grid of test_parameter_batch_equals_a_loop_and_chunks_equal_one_call, over 4 devices in
+    a subprocess, against this process's one device (the program that test compiled)."""
     env = {**os.environ, "XLA_FLAGS": "--xla_force_host_platform_device_count=4", "JAX_PLATFORMS": "cpu"}
     out = subprocess.run([sys.executable, "-c", SHARDED, str(FIG6)], env=env, capture_output=True, text=True, timeout=300)
     assert out.returncode == 0, out.stderr[-2000:]
-    result = json.loads(out.stdout.strip().splitlines()[-1])
-    for a, b in zip(result["many"], result["one"]):
+    many = json.loads(out.stdout.strip().splitlines()[-1])
+    scene, params = config.build_scene(short, jnp.float64), config.build_params(short, jnp.float64)
+    g = batch.grid(params, safe_distance=[0.1, 0.3, 0.6], rotation_step=np.radians([5.0, 20.0]))
+    one, _ = batch.batch_rollout(scene, g, keep_trajectory=True, mesh=batch.device_mesh(jax.devices()[:1]))
+    assert len(many) == len(one)
+    for a, b in zip(many, one):
         np.testing.assert_allclose(a, b, atol=1e-9)

@@ -1,7 +1,8 @@
 """``jaxposture run``: the files it writes, checked against independent recomputation, and refusals.
 
-The episodes are the built-in Fig. 6 scene cut to 60 steps (float32, the CLI's path). Runs that
-share the scene's shapes and method reuse one compiled rollout.
+The episodes are the built-in Fig. 6 scene at its full length (float32, the CLI's path): the
+programs test_scenes.py compiles (the two files run on one worker), and one 800-step episode runs
+in milliseconds. Runs that share the scene's shapes and method reuse one compiled rollout.
 """
 
 import contextlib
@@ -21,7 +22,7 @@ import jaxposture as jp
 from jaxposture import cli, config, runner
 
 FIG6 = Path(jp.__file__).parent / "scenes" / "fig6_dynamic.toml"
-STEPS = 60
+STEPS = 800  # the built-in file's own length
 F32 = 1e-4  # float32 episode vs float64 oracle, coordinates of order 10
 
 
@@ -33,17 +34,17 @@ def run_cli(*argv):
     return code, stdout.getvalue(), stderr.getvalue()
 
 
-def short_fig6(folder: Path) -> Path:
-    text, count = re.subn(r"(?m)^steps = \d+$", f"steps = {STEPS}", FIG6.read_text())
-    assert count == 1
-    path = folder / "fig6_short.toml"
+def fig6_copy(folder: Path) -> Path:
+    text = FIG6.read_text()
+    assert re.search(rf"(?m)^steps = {STEPS}$", text)
+    path = folder / "fig6_copy.toml"
     path.write_text(text)
     return path
 
 
 @pytest.fixture(scope="module")
 def scene_file(tmp_path_factory):
-    return short_fig6(tmp_path_factory.mktemp("scene"))
+    return fig6_copy(tmp_path_factory.mktemp("scene"))
 
 
 @pytest.fixture(scope="module")
@@ -163,7 +164,7 @@ def test_summary_is_printed(base_run):
 
 def test_contact_is_reported(tmp_path):
     # The static polygon moved onto the first link at the start (same shapes: no recompilation).
-    text = short_fig6(tmp_path).read_text()
+    text = fig6_copy(tmp_path).read_text()
     first = re.search(r"(?m)^vertices = .*$", text)
     text = text[: first.start()] + "vertices = [[0.2, 0.5], [1.0, 0.5], [1.0, 1.0], [0.2, 1.0]]" + text[first.end():]
     path = tmp_path / "contact.toml"

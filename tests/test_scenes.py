@@ -3,15 +3,13 @@
 import filecmp
 from pathlib import Path
 
-import jax
 import pytest
 
 import jaxposture as jp
-from jaxposture import config
+from jaxposture import config, runner
 
 ROOT = Path(__file__).resolve().parents[1]
 BUILTIN = Path(jp.__file__).parent / "scenes"
-_run = jax.jit(jp.rollout, static_argnames=("method", "keep_trajectory"))
 
 
 @pytest.mark.parametrize("name", ["fig5_static", "fig6_dynamic", "spatial_static", "spatial_dynamic"])
@@ -24,11 +22,13 @@ def test_posture_is_collision_free_and_pseudoinverse_collides(name):
     scenario = config.load(BUILTIN / f"{name}.toml")
     scene, params = config.build_scene(scenario), config.build_params(scenario)
     assert scenario.controller["method"] == "posture"
-    summary, _ = _run(scene, params, method="posture", keep_trajectory=False)
+    # The command line's own jitted rollout, called as `jaxposture run` calls it: test_cli.py's
+    # runs of the same file reuse these two programs.
+    summary, _ = runner._rollout(scene, params, method="posture")
     assert int(summary.first_contact_step) == -1
     assert float(summary.min_clearance) > 0
     assert float(summary.max_tracking_error) <= 1e-3 * scenario.reach
-    plain, _ = _run(scene, params, method="pseudoinverse", keep_trajectory=False)
+    plain, _ = runner._rollout(scene, params, method="pseudoinverse")
     assert int(plain.first_contact_step) >= 0
     assert float(plain.min_clearance) < 0
 

@@ -31,7 +31,7 @@ import jax
 import jax.numpy as jnp
 from jax.scipy.linalg import cho_factor, cho_solve
 
-from .geometry import escape_terms
+from .geometry import _edge_rows, escape_terms
 from .kinematics import PlanarArm, jacobian, joint_positions
 from .params import ControllerParams
 
@@ -150,11 +150,12 @@ def damper_rows(arm: PlanarArm, theta: jax.Array, vertices: jax.Array, active: j
     """
     n = theta.shape[0]
     H = joint_positions(arm, theta)
-    per_polygon = jax.vmap(escape_terms, in_axes=(None, None, 0))
+    per_polygon = jax.vmap(escape_terms, in_axes=(None, None, 0, 1))
+    edges = _edge_rows(vertices)  # once for all polygons, invariant in the loop (posture.escape_angles)
     # A loop over the links rather than a vmap: its outputs are stored once. Under a vmap XLA
     # fused the distance computation into every later use of the (n, P, n) rows, once per entry,
     # which made the control step seven times slower on CPU.
-    d, hx, hy, nx, ny = jax.lax.map(lambda ends: per_polygon(*ends, vertices), (H[:-1], H[1:]))  # (n, P)
+    d, hx, hy, nx, ny = jax.lax.map(lambda ends: per_polygon(*ends, vertices, edges), (H[:-1], H[1:]))  # (n, P)
     d = d - arm.radius
     d_s = params.safe_distance
     near = active[None, :] & (d < d_s)

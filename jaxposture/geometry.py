@@ -687,7 +687,7 @@ def _escape_values(p0, p1, vertices, contact):
 
 
 @jax.custom_jvp
-def escape_terms(p0: Array, p1: Array, vertices: Array) -> tuple[Array, Array, Array, Array, Array]:
+def escape_terms(p0: Array, p1: Array, vertices: Array, edges=None) -> tuple[Array, Array, Array, Array, Array]:
     """What Eq. 18 needs, as scalars: (signed distance, h_x, h_y, normal_x, normal_y).
 
     As :func:`signed_segment_polygon_distance` where separated. Overlapping, h is a common point
@@ -697,15 +697,18 @@ def escape_terms(p0: Array, p1: Array, vertices: Array) -> tuple[Array, Array, A
     separating axis is used there, as in signed_segment_polygon_distance.
     Scalars rather than (2,) vectors because that is what keeps the control step fast: stacking
     the results makes XLA emit the whole computation once per vector element, unvectorised.
+
+    ``edges``: optionally the polygon's :func:`_edge_rows`, as for :func:`_turning_terms`.
     """
-    return _escape_values(p0, p1, vertices, _contact(p0, p1, vertices))[0]
+    return _escape_values(p0, p1, vertices, _contact(p0, p1, vertices, edges=edges))[0]
 
 
 @escape_terms.defjvp
 def _escape_terms_jvp(primals, tangents):
     held = _held(primals)
-    values, separated, reliable = _escape_values(*held, _contact(*held))
-    selection = _selection(*held)
+    values, separated, reliable = _escape_values(*held[:3], _contact(*held[:3], edges=held[3]))
+    selection = _selection(*held[:3])
+    primals, tangents = primals[:3], tangents[:3]  # edges are a function of the vertices
 
     def outputs(a, b, v):
         f = _pair_formula(a, b, v, selection)

@@ -61,7 +61,7 @@ _COST = {
     "test_spatial_scenes.py": 60, "test_geometry.py": 54, "test_properties.py": 40, "test_baselines3d.py": 36,
     "test_baselines.py": 33, "test_damper.py": 30, "test_readme.py": 28, "test_batch.py": 27, "test_rollout.py": 26,
     "test_geometry3d.py": 24, "test_compare.py": 21, "test_suite3d.py": 19, "test_posture3d.py": 19,
-    "test_derivatives.py": 18, "test_speed_paths.py": 16, "test_singular.py": 13, "test_joint_limits.py": 13,
+    "test_derivatives.py": 18, "test_speed_paths.py": 22, "test_singular.py": 13, "test_joint_limits.py": 13,
     "test_posture.py": 12, "test_scenes.py": 12, "test_tune.py": 12, "test_cli.py": 9, "test_fast_paths.py": 9,
     "test_kinematics.py": 9,
 }

@@ -16,14 +16,14 @@ from shapely.geometry import MultiPoint
 from jaxposture import geometry, posture
 
 
-def _pairs(n=3000, seed=0):
-    """Random segments against random convex polygons (either winding, padded to 8 vertices)."""
+def _pairs(n=3000, seed=0, vertices=8):
+    """Random segments against random convex polygons (either winding, padded to ``vertices``)."""
     rng = np.random.default_rng(seed)
     polys = []
     for _ in range(n):
-        hull = np.asarray(MultiPoint(rng.normal(size=(rng.integers(3, 9), 2))).convex_hull.exterior.coords)[:-1]
+        hull = np.asarray(MultiPoint(rng.normal(size=(rng.integers(3, vertices + 1), 2))).convex_hull.exterior.coords)[:-1]
         hull = hull[::-1] if rng.random() < 0.5 else hull
-        polys.append(np.concatenate([hull, np.repeat(hull[-1:], 8 - len(hull), 0)]))
+        polys.append(np.concatenate([hull, np.repeat(hull[-1:], vertices - len(hull), 0)]))
     p0 = rng.normal(size=(n, 2)) * 1.5
     p1 = p0 + rng.normal(size=(n, 2))
     p1[:100] = p0[:100]  # points
@@ -46,6 +46,29 @@ def test_turning_terms_match_escape_terms():
     line = length > 0
     sine = (s[:, 0] * ny - s[:, 1] * nx) / np.where(line, length, 1.0)  # ŝ × n̂
     np.testing.assert_allclose(sine_num[line] / sine_den[line], sine[line], atol=1e-9)
+
+
+def _per_polygon(fn, p0, p1, vertices, rows):
+    """fn of one segment against polygons (P, V, 2), with the polygons' edge rows made once (as
+    posture.escape_angles and the damper do) or not (None)."""
+    return jax.vmap(fn, in_axes=(None, None, 0, None if rows is None else 1))(p0, p1, vertices, rows)
+
+
+def _both_ways(fn):
+    return jax.jit(jax.vmap(lambda a, b, v: (_per_polygon(fn, a, b, v, None), _per_polygon(fn, a, b, v, geometry._edge_rows(v))),
+                            in_axes=(0, 0, None)))
+
+
+def test_edge_rows_give_the_same_values():
+    """The edge rows are only a faster route: the same values, to the bit. (Derivatives cannot
+    differ: the JVP rules take the rows' value only, and differentiate closed forms of the
+    vertices.)"""
+    p0, p1, V = _pairs(n=40, seed=3, vertices=4)
+    for fn in (geometry._turning_terms, geometry.escape_terms):
+        without, with_rows = _both_ways(fn)(p0[:20], p1[:20], V[:20])
+        for a, b in zip(without, with_rows):
+            np.testing.assert_array_equal(np.asarray(a), np.asarray(b))
+        assert np.any(np.asarray(without[0]) <= 0) and np.any(np.asarray(without[0]) > 0)  # contact and clear
 
 
 # One compiled program per dtype for all the contact cases (eager dispatch compiled every primitive).

@@ -5,6 +5,7 @@
 * :func:`posture.escape_angles` against Eq. (18)/(20) written out from escape_terms, as the
   control step computed them before.
 * ``posture._wrap_by_rounding`` against :func:`posture.wrap_angle`.
+* the polygons' edge rows made once (``geometry._edge_rows``) against each pair's own.
 """
 
 import jax

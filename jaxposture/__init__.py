@@ -5,6 +5,7 @@ body toward a posture computed link by link from the end-effector back (Eqs. 4�
 (Eqs. 15–17, 23–25) the arm is a :class:`SpatialArm` of two-angle joints among convex polyhedra.
 """
 
+from .compiling import compiler_options
 from .control import METHODS, StepInfo, posture_step, pseudoinverse, resolve_rates
 from .geometry import (
     closest_points_segments,
@@ -36,7 +37,7 @@ from .spatial import joint_positions as spatial_joint_positions
 __version__ = "0.1.0"
 
 __all__ = [
-    "METHODS", "StepInfo", "posture_step", "pseudoinverse", "resolve_rates",
+    "compiler_options", "METHODS", "StepInfo", "posture_step", "pseudoinverse", "resolve_rates",
     "closest_points_segments", "point_in_convex_polygon", "segment_polygon_distance",
     "signed_segment_polygon_distance", "PlanarArm", "absolute_angles", "end_effector",
     "jacobian", "joint_positions", "link_vectors", "DEFAULTS", "ControllerParams",

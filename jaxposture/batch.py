@@ -24,6 +24,7 @@ import jax.numpy as jnp
 import numpy as np
 from jax.sharding import Mesh, NamedSharding, PartitionSpec
 
+from . import compiling
 from .params import ControllerParams
 from .rollout import Summary, Trajectory, rollout
 from .scene import Scene
@@ -96,7 +97,7 @@ def _compiled(method: str, keep_trajectory: bool, scene_axes: Any, params_axes: 
     def one(scene, params):
         return rollout(scene, params, method=method, keep_trajectory=keep_trajectory)
 
-    return jax.jit(jax.vmap(one, in_axes=(scene_axes, params_axes)))
+    return compiling.jit(jax.vmap(one, in_axes=(scene_axes, params_axes)))
 
 
 def _hashable_axes(axes: Any) -> Any:

@@ -6,7 +6,7 @@ import argparse
 import sys
 from pathlib import Path
 
-from . import config
+from . import compiling, config
 
 BUILTIN = Path(__file__).parent / "scenes"
 
@@ -312,6 +312,11 @@ def build_parser() -> argparse.ArgumentParser:
 def main(argv: list[str] | None = None) -> int:
     args = build_parser().parse_args(argv)
     _synchronous_cpu_dispatch()
+    try:
+        compiling.use_default_emitters()  # a bad JAXPOSTURE_XLA_EMITTERS is refused before any work
+    except ValueError as error:
+        print(f"jaxposture: error: {error}", file=sys.stderr)
+        return 2
     try:
         return args.func(args)
     except config.ConfigError as error:

@@ -17,10 +17,10 @@ from typing import Any, Callable, NamedTuple
 import jax
 import numpy as np
 
-from . import config
+from . import compiling, config
 from .rollout import rollout
 
-_rollout = jax.jit(rollout, static_argnames=("method", "keep_trajectory"))
+_rollout = compiling.jit(rollout, static_argnames=("method", "keep_trajectory"))
 
 
 class RunResult(NamedTuple):

@@ -32,7 +32,7 @@ import jax.numpy as jnp
 import numpy as np
 import optax
 
-from . import config
+from . import compiling, config
 from .batch import batch_rollout
 from .params import ControllerParams
 from .rollout import advance
@@ -127,7 +127,7 @@ def loss(
 
 
 # Compiled once per shape and dtype, shared by every call of :func:`tune`.
-loss_and_grad = jax.jit(jax.value_and_grad(loss), static_argnames=("weights", "method"))
+loss_and_grad = compiling.jit(jax.value_and_grad(loss), static_argnames=("weights", "method"))
 
 
 def truncate(scenes: Scene, steps: int | None) -> Scene:

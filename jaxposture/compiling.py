@@ -1,0 +1,75 @@
+"""How the package compiles the programs it jits itself (the CLI, batch, compare, tune, bench).
+
+On CPU these programs are hundreds of small elementwise kernels (the unrolled edge loops of
+``geometry``), and XLA:CPU's newer MLIR fusion emitters spend a fixed time on each kernel. Its
+older elemental emitters compiled the package's programs in 0.48–0.88 of the time (0.64 over
+all 14 of ``python experiments/compile_options.py``, which measures both, program by program) and
+ran them in 0.85–1.05 of it, so the package's own jits use them. Functions you ``jax.jit`` yourself keep XLA's defaults; pass
+``compiler_options=jaxposture.compiler_options()`` to get the same.
+
+Set ``JAXPOSTURE_XLA_EMITTERS=default`` to keep XLA's defaults in the package too. Where the
+installed XLA does not know the option (an older or a future release), it is not passed.
+"""
+
+from __future__ import annotations
+
+import functools
+import os
+from typing import Any, Callable
+
+import jax
+
+_OPTIONS = {"xla_cpu_use_fusion_emitters": False}  # CPU only; other backends ignore it
+XLA_FLAG = "--xla_cpu_use_fusion_emitters=false"  # the same for a whole process, in XLA_FLAGS
+ENV = "JAXPOSTURE_XLA_EMITTERS"
+
+
+def use_default_emitters() -> bool:
+    """Whether ``JAXPOSTURE_XLA_EMITTERS=default`` asks for XLA's default emitters."""
+    choice = os.environ.get(ENV, "elemental")
+    if choice not in ("elemental", "default"):
+        raise ValueError(f"{ENV} must be 'elemental' or 'default', got {choice!r}")
+    return choice == "default"
+
+
+@functools.cache
+def compiler_options() -> dict[str, Any] | None:
+    """The ``compiler_options`` the package's own jits pass to XLA, or None for XLA's defaults.
+
+    Checked once per process, by compiling a one-operation program with them (this initialises
+    JAX's backend, so it is called at the first compile, never at import).
+    """
+    if use_default_emitters():
+        return None
+    try:
+        jax.jit(lambda x: x + 1, compiler_options=_OPTIONS).lower(1.0).compile()
+    except Exception:  # noqa: BLE001 - an XLA without the option (its error type varies by version)
+        return None
+    return dict(_OPTIONS)
+
+
+class _Jit:
+    """``jax.jit(fun, **kwargs)`` with :func:`compiler_options`, made at its first use so that
+    importing the package does not start JAX's backend (``jax.distributed`` must come first)."""
+
+    def __init__(self, fun: Callable, **kwargs: Any):
+        functools.update_wrapper(self, fun)
+        self._fun, self._kwargs, self._jitted = fun, kwargs, None
+
+    def _get(self):
+        if self._jitted is None:
+            options = compiler_options()
+            kwargs = self._kwargs if options is None else {**self._kwargs, "compiler_options": options}
+            self._jitted = jax.jit(self._fun, **kwargs)
+        return self._jitted
+
+    def __call__(self, *args: Any, **kwargs: Any):
+        return self._get()(*args, **kwargs)
+
+    def lower(self, *args: Any, **kwargs: Any):
+        return self._get().lower(*args, **kwargs)
+
+
+def jit(fun: Callable, **kwargs: Any) -> Callable:
+    """``jax.jit(fun, **kwargs)``, compiled with :func:`compiler_options` (call it, or ``.lower``)."""
+    return _Jit(fun, **kwargs)

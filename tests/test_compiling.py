@@ -1,0 +1,74 @@
+"""The package's own jits (jaxposture/compiling.py): what they pass to XLA, and when."""
+
+import os
+import subprocess
+import sys
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+import pytest
+
+from jaxposture import cli, compiling, geometry
+
+DEFAULT = {"xla_cpu_use_fusion_emitters": True}  # XLA's own default, whatever XLA_FLAGS says
+
+
+def _distances(p0, p1, vertices):
+    return jax.vmap(geometry.signed_distance)(p0, p1, vertices)
+
+
+def _pairs():
+    rng = np.random.default_rng(0)
+    square = np.array([[0.0, 0.0], [1.0, 0.0], [1.0, 1.0], [0.0, 1.0]])
+    p0 = rng.uniform(-1, 2, (64, 2))
+    return jnp.asarray(p0), jnp.asarray(p0 + rng.normal(size=(64, 2))), jnp.asarray(np.broadcast_to(square, (64, 4, 2)))
+
+
+def test_the_package_jits_agree_with_xla_defaults():
+    options = compiling.compiler_options()
+    if compiling.use_default_emitters():
+        assert options is None
+    else:
+        assert options == {"xla_cpu_use_fusion_emitters": False}  # this XLA knows the option
+    ours = compiling.jit(_distances).lower(*_pairs()).compile()
+    theirs = jax.jit(_distances, compiler_options=DEFAULT).lower(*_pairs()).compile()
+    np.testing.assert_allclose(ours(*_pairs()), theirs(*_pairs()), rtol=0, atol=1e-14)  # float64
+    np.testing.assert_allclose(compiling.jit(_distances)(*_pairs()), ours(*_pairs()), rtol=0, atol=0)
+
+
+def test_a_bad_setting_is_one_line_naming_it(monkeypatch, capsys, tmp_path):
+    monkeypatch.setenv(compiling.ENV, "fast")
+    with pytest.raises(ValueError, match=r"^JAXPOSTURE_XLA_EMITTERS must be 'elemental' or 'default', got 'fast'$"):
+        compiling.use_default_emitters()
+    assert cli.main(["run", "--out", str(tmp_path / "out"), "--no-figures"]) == 2
+    err = capsys.readouterr().err
+    assert err.count("\n") == 1 and "JAXPOSTURE_XLA_EMITTERS" in err
+    assert not (tmp_path / "out").exists()  # refused before any work
+
+
+FRESH = r"""
+import jaxposture, jaxposture.batch, jaxposture.tune, jaxposture.runner, jaxposture.cli
+from jax._src import xla_bridge
+assert not xla_bridge.backends_are_initialized(), "importing the package started JAX's backend"
+import jax, jax.numpy as jnp
+from jaxposture import compiling
+def reduction(x):  # a reduction that the two emitters fuse differently
+    return jnp.sum(jnp.sin(x) * jnp.cos(x[::-1]))
+x = jnp.ones(64)
+text = lambda f: f.lower(x).compile().as_text()
+ours = text(compiling.jit(reduction))
+assert compiling.compiler_options() == {"xla_cpu_use_fusion_emitters": False}
+assert ours == text(jax.jit(reduction, compiler_options=compiling.compiler_options()))
+assert ours != text(jax.jit(reduction)), "the option did not reach XLA"
+"""
+
+
+def test_in_a_fresh_process_the_package_jits_pass_the_option_and_start_nothing_at_import():
+    """Without the suite's XLA flag: jax.distributed.initialize must run before JAX's backend
+    starts, so importing the package must not start it; then compiling.jit compiles with the
+    option, which plain jax.jit does not."""
+    flags = os.environ.get("XLA_FLAGS", "").replace(compiling.XLA_FLAG, "").strip()
+    env = {k: v for k, v in os.environ.items() if k != compiling.ENV} | {"XLA_FLAGS": flags}
+    out = subprocess.run([sys.executable, "-c", FRESH], env=env, capture_output=True, text=True, timeout=120)
+    assert out.returncode == 0, out.stderr[-2000:]

@@ -3,6 +3,12 @@
 float64 is enabled so that oracles can be matched tightly; tests that check
 float32 behaviour cast their inputs explicitly and state a float32 tolerance.
 
+The suite compiles as the package compiles its own programs (``jaxposture/compiling.py``): with
+XLA:CPU's elemental emitters, set for every test process through ``XLA_FLAGS`` by the controlling
+process, where the installed XLA knows the flag. ``JAXPOSTURE_XLA_EMITTERS=default python -m
+pytest`` runs the whole suite under XLA's defaults instead (what your own ``jax.jit`` gets); the
+README's example always runs under them (tests/test_readme.py).
+
 The suite is compile-bound (tracing and XLA compiles take ~3/4 of it), so it shares compiled
 programs:
 - across processes: one persistent compilation cache per run (JAX's own, in a fresh temporary
@@ -17,17 +23,36 @@ programs:
 
 import os
 import shutil
+import subprocess
+import sys
 import tempfile
 from pathlib import Path
 
 import jax
 import pytest
 
+from jaxposture import compiling
+
 _CACHE = "JAX_COMPILATION_CACHE_DIR"
 
 
+def _use_the_package_emitters():
+    """Append compiling.XLA_FLAG to XLA_FLAGS (read when JAX's backend starts, which it has not
+    yet here, and inherited by the workers) if a fresh interpreter accepts it: XLA aborts the
+    process on a flag it does not know."""
+    flags = os.environ.get("XLA_FLAGS", "")
+    if compiling.use_default_emitters() or compiling.XLA_FLAG in flags:
+        return
+    flags = f"{flags} {compiling.XLA_FLAG}".strip()
+    probe = [sys.executable, "-c", "import jax; jax.numpy.zeros(1).block_until_ready()"]
+    if subprocess.run(probe, env={**os.environ, "XLA_FLAGS": flags}, capture_output=True).returncode == 0:
+        os.environ["XLA_FLAGS"] = flags
+
+
 def pytest_configure(config):
-    if not hasattr(config, "workerinput") and _CACHE not in os.environ:  # the controlling process
+    if not hasattr(config, "workerinput"):  # the controlling process
+        _use_the_package_emitters()
+    if not hasattr(config, "workerinput") and _CACHE not in os.environ:
         config._jaxposture_cache = tempfile.mkdtemp(prefix="jaxposture-xla-cache-")
         os.environ[_CACHE] = config._jaxposture_cache
     if os.environ.get(_CACHE):

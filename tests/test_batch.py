@@ -93,7 +93,8 @@ print(json.dumps([x.tolist() for x in many]))
 def test_sharded_over_four_cpu_devices_equals_one_device(short):
     """The grid of test_parameter_batch_equals_a_loop_and_chunks_equal_one_call, over 4 devices in
     a subprocess, against this process's one device (the program that test compiled)."""
-    env = {**os.environ, "XLA_FLAGS": "--xla_force_host_platform_device_count=4", "JAX_PLATFORMS": "cpu"}
+    flags = f"{os.environ.get('XLA_FLAGS', '')} --xla_force_host_platform_device_count=4".strip()  # keep conftest's
+    env = {**os.environ, "XLA_FLAGS": flags, "JAX_PLATFORMS": "cpu"}
     out = subprocess.run([sys.executable, "-c", SHARDED, str(FIG6)], env=env, capture_output=True, text=True, timeout=300)
     assert out.returncode == 0, out.stderr[-2000:]
     many = json.loads(out.stdout.strip().splitlines()[-1])

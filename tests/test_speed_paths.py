@@ -61,15 +61,23 @@ def _both_ways(fn):
 
 
 def test_edge_rows_give_the_same_values():
-    """The edge rows are only a faster route: the same values, to the bit. (Derivatives cannot
-    differ: the JVP rules take the rows' value only, and differentiate closed forms of the
-    vertices.)"""
-    p0, p1, V = _pairs(n=40, seed=3, vertices=4)
+    """The edge rows are only a faster route: the same values, up to the rounding of a row made in
+    a kernel of its own (XLA may then contract a multiply-add differently; one moment here is
+    1 ulp apart). (Derivatives cannot differ: the JVP rules take the rows' value only, and
+    differentiate closed forms of the vertices.) Four zero-length segments and twenty segments,
+    each against the same 24 polygons."""
+    p0, p1, V = _pairs(n=120, seed=3, vertices=4)
+    pick = np.r_[0:4, 100:120]  # _pairs makes its first 100 segments points
+    p0, p1, V = p0[pick], p1[pick], V[pick]
+    point = np.asarray(jnp.all(p0 == p1, axis=1))[:, None] & np.ones(len(pick), bool)  # (segment, polygon)
     for fn in (geometry._turning_terms, geometry.escape_terms):
-        without, with_rows = _both_ways(fn)(p0[:20], p1[:20], V[:20])
-        for a, b in zip(without, with_rows):
-            np.testing.assert_array_equal(np.asarray(a), np.asarray(b))
-        assert np.any(np.asarray(without[0]) <= 0) and np.any(np.asarray(without[0]) > 0)  # contact and clear
+        without, with_rows = map(lambda xs: [np.asarray(x) for x in xs], _both_ways(fn)(p0, p1, V))
+        d = without[0]
+        assert 50 < np.sum(d <= 0) < d.size - 200 and np.sum(point) == 4 * len(pick)  # contact, clear, points
+        for i, (a, b) in enumerate(zip(without, with_rows)):
+            if fn is geometry._turning_terms and i == 1:  # a point's lever is arbitrary: h = p1 either way
+                a, b = a[~point], b[~point]
+            np.testing.assert_allclose(b, a, rtol=0, atol=1e-14)  # float64
 
 
 # One compiled program per dtype for all the contact cases (eager dispatch compiled every primitive).

@@ -52,9 +52,9 @@ def _use_the_package_emitters():
 def pytest_configure(config):
     if not hasattr(config, "workerinput"):  # the controlling process
         _use_the_package_emitters()
-    if not hasattr(config, "workerinput") and _CACHE not in os.environ:
-        config._jaxposture_cache = tempfile.mkdtemp(prefix="jaxposture-xla-cache-")
-        os.environ[_CACHE] = config._jaxposture_cache
+        if _CACHE not in os.environ:
+            config._jaxposture_cache = tempfile.mkdtemp(prefix="jaxposture-xla-cache-")
+            os.environ[_CACHE] = config._jaxposture_cache
     if os.environ.get(_CACHE):
         jax.config.update("jax_compilation_cache_dir", os.environ[_CACHE])
         jax.config.update("jax_persistent_cache_min_compile_time_secs", 0.5)

@@ -14,7 +14,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from . import config
+from . import compiling, config
 from .batch import _compiled, device_mesh, _place
 from .control import posture_step
 from .posture3d import spatial_posture_step
@@ -72,7 +72,7 @@ def step_latency(scenario: config.Scenario, calls: int = 2000) -> dict:
     """Median and 90th-percentile wall time of one jitted ``posture_step`` called from Python."""
     scene = config.build_scene(scenario)
     params = config.build_params(scenario)
-    step = jax.jit(_single_arm(scene)[0], static_argnames="method")
+    step = compiling.jit(_single_arm(scene)[0], static_argnames="method")
     args = (scene.arm, scene.obstacles.at(jnp.zeros((), scene.dt.dtype)), scene.obstacles.active)
     theta = scene.theta0
     jax.block_until_ready(step(*args, theta, scene.targets[0], scene.targets[1], params))
@@ -97,7 +97,7 @@ def python_loop(scenario: config.Scenario, arms: int, steps: int) -> dict:
     arm, obstacles = scene.arm, scene.obstacles
     step_fn, clearance_fn = _single_arm(scene)
 
-    @jax.jit
+    @compiling.jit
     def step(theta, k):
         theta, _ = step_fn(arm, obstacles.at(k * scene.dt), obstacles.active, theta,
                            scene.targets[k], scene.targets[k + 1], params)

@@ -3,7 +3,7 @@
 On CPU these programs are hundreds of small elementwise kernels (the unrolled edge loops of
 ``geometry``), and XLA:CPU's newer MLIR fusion emitters spend a fixed time on each kernel. Its
 older elemental emitters compiled the package's programs in 0.48–0.88 of the time (0.64 over
-all 14 of ``python experiments/compile_options.py``, which measures both, program by program) and
+all 13 of ``python experiments/compile_options.py``, which measures both, program by program) and
 ran them in 0.85–1.05 of it, so the package's own jits use them. Functions you ``jax.jit`` yourself keep XLA's defaults; pass
 ``compiler_options=jaxposture.compiler_options()`` to get the same.
 
@@ -32,20 +32,26 @@ def use_default_emitters() -> bool:
     return choice == "default"
 
 
-@functools.cache
 def compiler_options() -> dict[str, Any] | None:
-    """The ``compiler_options`` the package's own jits pass to XLA, or None for XLA's defaults.
+    """The ``compiler_options`` the package's own jits pass to XLA (a fresh dict), or None for
+    XLA's defaults.
 
     Checked once per process, by compiling a one-operation program with them (this initialises
     JAX's backend, so it is called at the first compile, never at import).
     """
+    return None if not _known() else dict(_OPTIONS)
+
+
+@functools.cache
+def _known() -> bool:
+    """Whether the package's options apply: not refused by the environment, known to this XLA."""
     if use_default_emitters():
-        return None
+        return False
     try:
         jax.jit(lambda x: x + 1, compiler_options=_OPTIONS).lower(1.0).compile()
     except Exception:  # noqa: BLE001 - an XLA without the option (its error type varies by version)
-        return None
-    return dict(_OPTIONS)
+        return False
+    return True
 
 
 class _Jit:

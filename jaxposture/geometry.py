@@ -348,7 +348,7 @@ def _edge_rows(vertices: Array) -> tuple[Array, ...]:
     own (XLA does not copy those into their several users); here one (V, P) array is one kernel,
     edge-major so that the row of an edge is contiguous. The same operations in the same order as
     :func:`_contact`'s own: the same values but for rounding where XLA contracts a multiply-add
-    differently once a row comes from another kernel (1 ulp, tests/test_speed_paths.py).
+    differently once a row comes from another kernel (an ulp or so, tests/test_speed_paths.py).
     """
     assert vertices.ndim == 3 and vertices.shape[1] >= 3 and vertices.shape[2] == 2, (
         f"vertices must have shape (P, V >= 3, 2), got {vertices.shape}"

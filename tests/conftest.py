@@ -12,9 +12,9 @@ README's example always runs under them (tests/test_readme.py).
 The suite is compile-bound (tracing and XLA compiles take ~3/4 of it), so it shares compiled
 programs:
 - across processes: one persistent compilation cache per run (JAX's own, in a fresh temporary
-  folder made by the controlling process, inherited by the xdist workers and by the README
-  example's subprocess, removed at the end), so a program that one worker compiled is loaded,
-  not compiled again, by the other;
+  folder made by the controlling process, inherited by the xdist workers and the subprocesses,
+  removed at the end), so a program that one worker compiled is loaded, not compiled again, by
+  the other (not by the README example's subprocess: its XLA flags, part of the key, differ);
 - within a process: test files that run the same package-level jitted functions at the same
   shapes go to one worker (``xdist_group``, run with ``--dist loadgroup``); every other file is
   its own group, so a file's tests stay together as under ``--dist loadfile``;
@@ -36,22 +36,29 @@ from jaxposture import compiling
 _CACHE = "JAX_COMPILATION_CACHE_DIR"
 
 
-def _use_the_package_emitters():
+def _use_the_package_emitters(config):
     """Append compiling.XLA_FLAG to XLA_FLAGS (read when JAX's backend starts, which it has not
     yet here, and inherited by the workers) if a fresh interpreter accepts it: XLA aborts the
-    process on a flag it does not know."""
+    process on a flag it does not know. Says so when it does not."""
     flags = os.environ.get("XLA_FLAGS", "")
     if compiling.use_default_emitters() or compiling.XLA_FLAG in flags:
         return
     flags = f"{flags} {compiling.XLA_FLAG}".strip()
     probe = [sys.executable, "-c", "import jax; jax.numpy.zeros(1).block_until_ready()"]
-    if subprocess.run(probe, env={**os.environ, "XLA_FLAGS": flags}, capture_output=True).returncode == 0:
+    try:
+        known = subprocess.run(probe, env={**os.environ, "XLA_FLAGS": flags}, capture_output=True, timeout=120).returncode == 0
+    except subprocess.TimeoutExpired:
+        known = False
+    if known:
         os.environ["XLA_FLAGS"] = flags
+    else:
+        config.issue_config_time_warning(pytest.PytestConfigWarning(
+            f"XLA refused {compiling.XLA_FLAG}: the suite runs under XLA's default emitters"), stacklevel=2)
 
 
 def pytest_configure(config):
     if not hasattr(config, "workerinput"):  # the controlling process
-        _use_the_package_emitters()
+        _use_the_package_emitters(config)
         if _CACHE not in os.environ:
             config._jaxposture_cache = tempfile.mkdtemp(prefix="jaxposture-xla-cache-")
             os.environ[_CACHE] = config._jaxposture_cache

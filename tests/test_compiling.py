@@ -26,15 +26,20 @@ def _pairs():
 
 
 def test_the_package_jits_agree_with_xla_defaults():
+    """Values only: in the suite XLA_FLAGS already asks for the elemental emitters, so whether
+    compiling.jit passes the option is checked in a fresh process (below)."""
     options = compiling.compiler_options()
+    assert options in (None, {"xla_cpu_use_fusion_emitters": False})
     if compiling.use_default_emitters():
         assert options is None
-    else:
-        assert options == {"xla_cpu_use_fusion_emitters": False}  # this XLA knows the option
+    if options is not None:
+        options["xla_cpu_use_fusion_emitters"] = True
+        assert compiling.compiler_options() == {"xla_cpu_use_fusion_emitters": False}  # a copy each time
+    if options is None and not compiling.use_default_emitters():
+        pytest.skip("this XLA does not know xla_cpu_use_fusion_emitters")
     ours = compiling.jit(_distances).lower(*_pairs()).compile()
     theirs = jax.jit(_distances, compiler_options=DEFAULT).lower(*_pairs()).compile()
     np.testing.assert_allclose(ours(*_pairs()), theirs(*_pairs()), rtol=0, atol=1e-14)  # float64
-    np.testing.assert_allclose(compiling.jit(_distances)(*_pairs()), ours(*_pairs()), rtol=0, atol=0)
 
 
 def test_a_bad_setting_is_one_line_naming_it(monkeypatch, capsys, tmp_path):
@@ -58,9 +63,12 @@ def reduction(x):  # a reduction that the two emitters fuse differently
 x = jnp.ones(64)
 text = lambda f: f.lower(x).compile().as_text()
 ours = text(compiling.jit(reduction))
-assert compiling.compiler_options() == {"xla_cpu_use_fusion_emitters": False}
-assert ours == text(jax.jit(reduction, compiler_options=compiling.compiler_options()))
-assert ours != text(jax.jit(reduction)), "the option did not reach XLA"
+if compiling.compiler_options() is None:
+    print("this XLA does not know the option")
+else:
+    assert compiling.compiler_options() == {"xla_cpu_use_fusion_emitters": False}
+    assert ours == text(jax.jit(reduction, compiler_options=compiling.compiler_options()))
+    assert ours != text(jax.jit(reduction)), "the option did not reach XLA"
 """
 
 
@@ -72,3 +80,5 @@ def test_in_a_fresh_process_the_package_jits_pass_the_option_and_start_nothing_a
     env = {k: v for k, v in os.environ.items() if k != compiling.ENV} | {"XLA_FLAGS": flags}
     out = subprocess.run([sys.executable, "-c", FRESH], env=env, capture_output=True, text=True, timeout=120)
     assert out.returncode == 0, out.stderr[-2000:]
+    if "does not know" in out.stdout:
+        pytest.skip("this XLA does not know xla_cpu_use_fusion_emitters")

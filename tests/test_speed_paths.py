@@ -62,8 +62,8 @@ def _both_ways(fn):
 
 def test_edge_rows_give_the_same_values():
     """The edge rows are only a faster route: the same values, up to the rounding of a row made in
-    a kernel of its own (XLA may then contract a multiply-add differently; one moment here is
-    1 ulp apart). (Derivatives cannot differ: the JVP rules take the rows' value only, and
+    a kernel of its own (XLA may then contract a multiply-add differently; a moment of size up to
+    11 here is at most 9e-16 apart, an ulp or so). (Derivatives cannot differ: the JVP rules take the rows' value only, and
     differentiate closed forms of the vertices.) Four zero-length segments and twenty segments,
     each against the same 24 polygons."""
     p0, p1, V = _pairs(n=120, seed=3, vertices=4)

@@ -20,7 +20,7 @@ from typing import Any, Callable
 import jax
 
 _OPTIONS = {"xla_cpu_use_fusion_emitters": False}  # CPU only; other backends ignore it
-XLA_FLAG = "--xla_cpu_use_fusion_emitters=false"  # the same for a whole process, in XLA_FLAGS
+XLA_FLAG = " ".join(f"--{k}={str(v).lower()}" for k, v in _OPTIONS.items())  # the same, for XLA_FLAGS
 ENV = "JAXPOSTURE_XLA_EMITTERS"
 
 

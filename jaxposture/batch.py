@@ -14,6 +14,7 @@ batch axis of each chunk is laid out over a 1-D :class:`jax.sharding.Mesh` with 
 
 from __future__ import annotations
 
+import dataclasses
 import functools
 import itertools
 import math
@@ -24,8 +25,9 @@ import jax.numpy as jnp
 import numpy as np
 from jax.sharding import Mesh, NamedSharding, PartitionSpec
 
-from . import compiling
-from .params import ControllerParams
+from .core import compiling
+from .core.params import ControllerParams
+from .core.pytree import replace
 from .rollout import Summary, Trajectory, rollout
 from .scene import Scene
 
@@ -57,18 +59,29 @@ def grid(params: ControllerParams, **values: Any) -> ControllerParams:
     """The Cartesian product of parameter values as one batched :class:`ControllerParams`.
 
     ``grid(p, safe_distance=[0.3, 0.7], rotation_step=[0.1, 0.2, 0.3])`` has batch size 6, with
-    the last name varying fastest; every field gets a leading batch axis (scalars are cheap).
+    the last name varying fastest; every leaf gets a leading batch axis (scalars are cheap). A
+    name is a field of ControllerParams or a traced field of its ``settings`` (a method's own).
     """
     names = list(values)
     combos = list(itertools.product(*[np.asarray(values[k]).tolist() for k in names]))
-    out = {}
-    for field, leaf in params.__dict__.items():
+    settings = params.settings
+    own = set() if settings is None else {f.name for f in dataclasses.fields(settings) if not f.metadata.get("static")}
+    shared = {f.name for f in dataclasses.fields(params)} - {"settings"}
+    unknown = set(names) - shared - own
+    if unknown:
+        raise ValueError(f"grid: no parameter or setting named {sorted(unknown)} (valid: {sorted(shared | own)})")
+
+    def column(field: str, leaf: Any) -> jax.Array:
         leaf = jnp.asarray(leaf)
         if field in values:
-            column = jnp.asarray([c[names.index(field)] for c in combos], leaf.dtype)
-            out[field] = jnp.broadcast_to(column.reshape((-1,) + (1,) * leaf.ndim), (len(combos),) + leaf.shape)
-        else:
-            out[field] = jnp.broadcast_to(leaf, (len(combos),) + leaf.shape)
+            col = jnp.asarray([c[names.index(field)] for c in combos], leaf.dtype)
+            return jnp.broadcast_to(col.reshape((-1,) + (1,) * leaf.ndim), (len(combos),) + leaf.shape)
+        return jnp.broadcast_to(leaf, (len(combos),) + leaf.shape)
+
+    out = {name: column(name, getattr(params, name)) for name in shared}
+    if settings is not None:
+        out["settings"] = replace(settings, **{f.name: column(f.name, getattr(settings, f.name))
+                                               for f in dataclasses.fields(settings) if not f.metadata.get("static")})
     return ControllerParams(**out)
 
 
@@ -93,7 +106,10 @@ def initialize_distributed(**kwargs: Any) -> None:
 
 
 @functools.lru_cache(maxsize=64)
-def _compiled(method: str, keep_trajectory: bool, scene_axes: Any, params_axes: Any) -> Callable:
+def compiled_rollout(method, keep_trajectory: bool, scene_axes: Any, params_axes: Any) -> Callable:
+    """The jitted ``vmap`` of :func:`~jaxposture.rollout.rollout` that :func:`batch_rollout` runs
+    (call it, or ``.lower(scene, params).compile()``), cached per method, record and axes."""
+
     def one(scene, params):
         return rollout(scene, params, method=method, keep_trajectory=keep_trajectory)
 
@@ -117,8 +133,8 @@ def _take(tree: Any, axes: Any, start: int, size: int, total: int) -> Any:
     )
 
 
-def _place(tree: Any, axes: Any, mesh: Mesh | None) -> Any:
-    """Batched leaves laid out over the mesh's batch axis; shared leaves replicated."""
+def place(tree: Any, axes: Any, mesh: Mesh | None) -> Any:
+    """Batched leaves (``axes`` 0) laid out over the mesh's batch axis; shared leaves replicated."""
     if mesh is None or mesh.size == 1:
         return tree
 
@@ -175,11 +191,11 @@ def batch_rollout(
     devices = mesh.size
     chunk = total if chunk_size is None else min(chunk_size, total)
     chunk = math.ceil(chunk / devices) * devices
-    fn = _compiled(method, keep_trajectory, _hashable_axes(scene_axes), _hashable_axes(params_axes))
+    fn = compiled_rollout(method, keep_trajectory, _hashable_axes(scene_axes), _hashable_axes(params_axes))
     parts = []
     for start in range(0, total, chunk):
-        s = _place(_take(scene, scene_axes, start, chunk, total), scene_axes, mesh)
-        p = _place(_take(params, params_axes, start, chunk, total), params_axes, mesh)
+        s = place(_take(scene, scene_axes, start, chunk, total), scene_axes, mesh)
+        p = place(_take(params, params_axes, start, chunk, total), params_axes, mesh)
         out = _gather(fn(s, p))
         keep = min(chunk, total - start)
         parts.append(jax.tree.map(lambda x: x[:keep], out))

@@ -14,13 +14,12 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from . import compiling, config
-from .batch import _compiled, device_mesh, _place
-from .control import posture_step
-from .posture3d import spatial_posture_step
-from .rollout import clearance, spatial_clearance
+from . import scenarios
+from .batch import compiled_rollout, device_mesh, place
+from .core import compiling
+from .scenarios import Scenario
 from .scene import Scene
-from .spatial import SpatialArm
+from .step import posture_step
 
 DEFAULT_BATCHES = (1, 64, 1024, 4096, 16384)
 
@@ -30,13 +29,6 @@ def _batched_scene(scene: Scene, batch: int, seed: int = 0) -> Scene:
     noise = np.random.default_rng(seed).normal(scale=1e-3, size=(batch,) + scene.theta0.shape)
     theta0 = jnp.asarray(np.asarray(scene.theta0)[None] + noise, scene.theta0.dtype)
     return dataclasses.replace(scene, theta0=theta0)
-
-
-def _single_arm(scene: Scene) -> tuple[Callable, Callable]:
-    """(step, clearance): the single-arm control step and clearance for a planar or spatial arm."""
-    if isinstance(scene.arm, SpatialArm):
-        return spatial_posture_step, spatial_clearance
-    return posture_step, clearance
 
 
 _SCENE_AXES = Scene(arm=None, obstacles=None, targets=None, theta0=0, dt=None)
@@ -52,14 +44,14 @@ def _time(fn: Callable[[], Any], repeats: int) -> float:
     return best
 
 
-def throughput(scenario: config.Scenario, batch: int, steps: int, method: str = "posture", repeats: int = 3) -> dict:
+def throughput(scenario: Scenario, batch: int, steps: int, method: str = "posture", repeats: int = 3) -> dict:
     """Arm-steps per second of a metrics-only batched rollout, and its compile time."""
     scenario = dataclasses.replace(scenario, steps=steps)
-    scene = _batched_scene(config.build_scene(scenario), batch)
-    params = config.build_params(scenario)
-    fn = _compiled(method, False, _SCENE_AXES, None)
+    scene = _batched_scene(scenarios.build_scene(scenario), batch)
+    params = scenarios.build_params(scenario)
+    fn = compiled_rollout(method, False, _SCENE_AXES, None)
     mesh = device_mesh()
-    scene = _place(scene, _SCENE_AXES, mesh) if batch % mesh.size == 0 else scene
+    scene = place(scene, _SCENE_AXES, mesh) if batch % mesh.size == 0 else scene
     start = time.perf_counter()
     compiled = fn.lower(scene, params).compile()
     compile_s = time.perf_counter() - start
@@ -68,11 +60,11 @@ def throughput(scenario: config.Scenario, batch: int, steps: int, method: str = 
             "arm_steps_per_s": batch * steps / seconds}
 
 
-def step_latency(scenario: config.Scenario, calls: int = 2000) -> dict:
+def step_latency(scenario: Scenario, calls: int = 2000) -> dict:
     """Median and 90th-percentile wall time of one jitted ``posture_step`` called from Python."""
-    scene = config.build_scene(scenario)
-    params = config.build_params(scenario)
-    step = compiling.jit(_single_arm(scene)[0], static_argnames="method")
+    scene = scenarios.build_scene(scenario)
+    params = scenarios.build_params(scenario)
+    step = compiling.jit(posture_step, static_argnames="method")
     args = (scene.arm, scene.obstacles.at(jnp.zeros((), scene.dt.dtype)), scene.obstacles.active)
     theta = scene.theta0
     jax.block_until_ready(step(*args, theta, scene.targets[0], scene.targets[1], params))
@@ -89,19 +81,18 @@ def step_latency(scenario: config.Scenario, calls: int = 2000) -> dict:
     return {"step_latency_us": float(np.median(times) * 1e6), "step_latency_p90_us": float(np.percentile(times, 90) * 1e6)}
 
 
-def python_loop(scenario: config.Scenario, arms: int, steps: int) -> dict:
+def python_loop(scenario: Scenario, arms: int, steps: int) -> dict:
     """The same work as a Python loop: each arm stepped (and its clearance measured, as the
     batched rollout does every step) by the jitted single-arm step."""
-    scene = config.build_scene(dataclasses.replace(scenario, steps=steps))
-    params = config.build_params(scenario)
+    scene = scenarios.build_scene(dataclasses.replace(scenario, steps=steps))
+    params = scenarios.build_params(scenario)
     arm, obstacles = scene.arm, scene.obstacles
-    step_fn, clearance_fn = _single_arm(scene)
 
     @compiling.jit
     def step(theta, k):
-        theta, _ = step_fn(arm, obstacles.at(k * scene.dt), obstacles.active, theta,
+        theta, _ = posture_step(arm, obstacles.at(k * scene.dt), obstacles.active, theta,
                            scene.targets[k], scene.targets[k + 1], params)
-        return theta, clearance_fn(arm, theta, obstacles.at((k + 1) * scene.dt), obstacles.active)
+        return theta, arms.clearance(arm, theta, obstacles.at((k + 1) * scene.dt), obstacles.active)
 
     thetas = _batched_scene(scene, arms).theta0
     jax.block_until_ready(step(thetas[0], 0))

@@ -13,18 +13,18 @@ from typing import Callable
 import jax
 import numpy as np
 
-from . import config, suite
-from .batch import _compiled
-from .control import METHODS
+from . import methods as registry
+from . import scenarios
+from .batch import compiled_rollout
 from .rollout import Summary, Trajectory
+from .scenarios import families as suite
 
 SEED = 100_000
 
 
-
 def run_method(stacked, params, method: str) -> tuple[Summary, Trajectory, float, float]:
     """One method on a stacked family: summary, trajectory, compile seconds, run seconds."""
-    fn = _compiled(method, True, 0, None)  # every scene leaf batched, params shared
+    fn = compiled_rollout(method, True, 0, None)  # every scene leaf batched, params shared
     start = time.perf_counter()
     compiled = fn.lower(stacked, params).compile()
     compile_s = time.perf_counter() - start
@@ -44,6 +44,8 @@ def compare(
 ) -> tuple[list[dict], dict[str, dict[str, np.ndarray]]]:
     """Every method on ``scenes`` suite scenes per family, each with its own default gains.
 
+    ``methods`` None runs every registered method that has a z function for the families' arms.
+
     Returns:
       rows: one dict per (family, method): success (collision-free and max tracking error ≤ 1e-3
         of the arm's length), collision-free rate, mean of the per-scene minimum clearance, RMS
@@ -53,16 +55,17 @@ def compare(
       success: per family and method, the (scenes,) bool success of each scene, for finding the
         scenes where one method beats another.
     """
-    methods = tuple(sorted(METHODS)) if methods is None else methods
     rows, success = [], {}
     for family in families:
-        scenarios = suite.make_family(family, scenes, seed=seed, num_links=num_links, steps=steps)
-        stacked = suite.stack_scenes(scenarios)
-        reach = np.array([s.reach for s in scenarios])
+        dimension = 3 if family in suite.SPATIAL_FAMILIES else 2
+        family_methods = registry.names(dimension) if methods is None else methods
+        family_scenes = suite.make_family(family, scenes, seed=seed, num_links=num_links, steps=steps)
+        stacked = suite.stack_scenes(family_scenes)
+        reach = np.array([s.reach for s in family_scenes])
         success[family] = {}
-        for method in methods:
+        for method in family_methods:
             progress(f"{family}: {method} on {scenes} scenes")
-            params = config.build_params(scenarios[0].with_controller(method=method))
+            params = scenarios.build_params(family_scenes[0].with_controller(method=method))
             summary, trajectory, compile_s, run_s = run_method(stacked, params, method)
             free = np.asarray(summary.first_contact_step) < 0
             ok = free & (np.asarray(summary.max_tracking_error) <= 1e-3 * reach)

@@ -1,12 +1,7 @@
-"""Episodes as one ``lax.scan``: the arm follows the path while obstacles move.
+"""Episodes as one ``lax.scan``, for any arm: the arm follows the path while obstacles move.
 
 At step k the controller sees the obstacles where they are at time k·dt and moves the arm from
 θ_k to θ_{k+1}; the metrics of step k+1 measure θ_{k+1} against the obstacles at (k+1)·dt.
-
-Planar and spatial scenes share the code: a scene whose arm is a
-:class:`~jaxposture.spatial.SpatialArm` (obstacles :class:`~jaxposture.scene3d.SpatialObstacles`)
-is stepped by :func:`jaxposture.posture3d.spatial_posture_step` and measured by
-:func:`spatial_clearance`; the choice is made from the pytree's type, at trace time.
 """
 
 from __future__ import annotations
@@ -16,50 +11,11 @@ from typing import NamedTuple
 import jax
 import jax.numpy as jnp
 
-from .control import posture_step
-from .geometry import signed_distance
-from .kinematics import PlanarArm, end_effector, joint_positions
-from .params import ControllerParams
-from .posture3d import clearance as _posture3d_clearance
-from .posture3d import spatial_posture_step
+from . import arms
+from .core.numerics import safe_norm, safe_sqrt
+from .core.params import ControllerParams
 from .scene import Scene
-from .spatial import SpatialArm
-from .spatial import end_effector as spatial_end_effector
-from .spatial import joint_positions as spatial_joint_positions
-
-
-def clearance(arm: PlanarArm, theta: jax.Array, vertices: jax.Array, active: jax.Array) -> jax.Array:
-    """() smallest signed distance between any link (a capsule of arm.radius) and any polygon.
-
-    Negative is penetration depth. Args: theta (n,) [rad]; vertices (P, V, 2); active (P,) bool.
-    """
-    H = joint_positions(arm, theta)
-    per_polygon = jax.vmap(signed_distance, in_axes=(None, None, 0))
-    per_link = jax.vmap(per_polygon, in_axes=(0, 0, None))
-    d = per_link(H[:-1], H[1:], vertices)  # (n, P)
-    return jnp.min(jnp.where(active[None, :], d, jnp.inf)) - arm.radius
-
-
-def _signed_distance3d(p0: jax.Array, p1: jax.Array, polyhedron) -> tuple[jax.Array]:
-    from .geometry3d import signed_distance3d  # imported late, as posture3d does
-
-    return (signed_distance3d(p0, p1, polyhedron),)
-
-
-def spatial_clearance(arm: SpatialArm, theta: jax.Array, polyhedra, active: jax.Array) -> jax.Array:
-    """() the 3-D :func:`clearance`: smallest signed link–polyhedron distance minus arm.radius.
-
-    Args: theta (n, 2) [rad]; polyhedra a Polyhedron with (P, ...) leaves; active (P,) bool.
-    The signed distance alone (geometry3d.signed_distance3d), without the control step's witnesses.
-    """
-    return _posture3d_clearance(arm, theta, polyhedra, active, distance=_signed_distance3d)
-
-
-def _norm(x: jax.Array) -> jax.Array:
-    """‖x‖ with a finite (zero) gradient at x = 0 (double where): z is exactly 0 away from obstacles."""
-    sq = jnp.sum(x**2)
-    positive = sq > 0
-    return jnp.where(positive, jnp.sqrt(jnp.where(positive, sq, 1.0)), 0.0)
+from .step import posture_step
 
 
 class Summary(NamedTuple):
@@ -100,25 +56,16 @@ class Trajectory(NamedTuple):
 
 @jax.jit  # traced once for both its calls in a rollout (step 0 and every step), not twice
 def _measure(scene: Scene, theta: jax.Array, k: jax.Array) -> tuple[jax.Array, jax.Array]:
-    obstacles = scene.obstacles.at(k * scene.dt)
-    if isinstance(scene.arm, SpatialArm):
-        c = spatial_clearance(scene.arm, theta, obstacles, scene.obstacles.active)
-        tip = spatial_end_effector(scene.arm, theta)
-    else:
-        c = clearance(scene.arm, theta, obstacles, scene.obstacles.active)
-        tip = end_effector(scene.arm, theta)
-    error_sq = jnp.sum((tip - scene.targets[k]) ** 2)
-    positive = error_sq > 0
-    e = jnp.where(positive, jnp.sqrt(jnp.where(positive, error_sq, 1.0)), 0.0)  # double where
+    c = arms.clearance(scene.arm, theta, scene.obstacles.at(k * scene.dt), scene.obstacles.active)
+    e = safe_sqrt(jnp.sum((arms.end_effector(scene.arm, theta) - scene.targets[k]) ** 2))
     return c, e
 
 
-def advance(scene: Scene, params: ControllerParams, method: str, theta: jax.Array, k: jax.Array):
+def advance(scene: Scene, params: ControllerParams, method, theta: jax.Array, k: jax.Array):
     """Control step k of an episode: θ_k → θ_{k+1}, with the step's info and the clearance and
     tracking error of θ_{k+1} (against the obstacles at (k+1)·dt). Shared by rollouts and losses."""
     obstacles = scene.obstacles
-    step = spatial_posture_step if isinstance(scene.arm, SpatialArm) else posture_step
-    theta_next, info = step(
+    theta_next, info = posture_step(
         scene.arm, obstacles.at(k * scene.dt), obstacles.active, theta,
         scene.targets[k], scene.targets[k + 1], params, method,
     )  # fmt: skip
@@ -129,7 +76,7 @@ def advance(scene: Scene, params: ControllerParams, method: str, theta: jax.Arra
 def rollout(
     scene: Scene,
     params: ControllerParams,
-    method: str = "posture",
+    method="posture",
     keep_trajectory: bool = True,
 ) -> tuple[Summary, Trajectory | None]:
     """Run one episode of ``scene.num_steps`` control steps.
@@ -137,7 +84,7 @@ def rollout(
     Args:
       scene: the arm, obstacles, targets (T+1, 2) ((T+1, 3) in 3-D), initial angles and dt.
       params: controller parameters (traced: new values reuse the compiled program).
-      method: static name of the null-space method (see ``control.METHODS``).
+      method: static; a registered method name (``jaxposture.methods.METHODS``) or a Method.
       keep_trajectory: static; False keeps only the :class:`Summary`, so memory does not grow
         with the number of steps.
 
@@ -160,7 +107,7 @@ def rollout(
             jnp.maximum(summary.max_joint_speed, speed),
             summary.first_unreachable_step,
         )
-        record = (theta_next, c, e, _norm(info.z), speed) if keep_trajectory else None
+        record = (theta_next, c, e, safe_norm(info.z.reshape(-1)), speed) if keep_trajectory else None
         return (theta_next, summary), record
 
     steps = jnp.arange(scene.num_steps)
@@ -172,8 +119,7 @@ def rollout(
         return summary, None
     theta, c, e, z_norm, speed = record
     theta = jnp.concatenate([scene.theta0[None, :], theta], axis=0)
-    positions = spatial_joint_positions if isinstance(scene.arm, SpatialArm) else joint_positions
-    joints = jax.vmap(positions, in_axes=(None, 0))(scene.arm, theta)
+    joints = jax.vmap(arms.joint_positions, in_axes=(None, 0))(scene.arm, theta)
     trajectory = Trajectory(
         theta=theta,
         joints=joints,

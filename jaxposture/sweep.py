@@ -7,11 +7,13 @@ from typing import Any, Callable
 
 import numpy as np
 
-from . import config
+from . import methods, scenarios
 from .batch import batch_rollout, grid
+from .scenarios import ConfigError, Scenario
 
 # Names a sweep may vary: controller keys as written in scenario files (degrees where the file
-# has degrees), mapped to ControllerParams fields and a unit conversion.
+# has degrees), mapped to ControllerParams fields and a unit conversion. A method's own traced
+# settings (sweepable_names) are swept too, in their own units.
 SWEEPABLE: dict[str, tuple[str, Callable[[float], float]]] = {
     "safe_distance": ("safe_distance", float),
     "rotation_step_deg": ("rotation_step", math.radians),
@@ -36,29 +38,36 @@ def parse_range(text: str, name: str) -> np.ndarray:
             return np.linspace(start, stop, num)
     except ValueError:
         pass
-    raise config.ConfigError(f"--{name.replace('_', '-')}: expected START:STOP:NUM (e.g. 0.2:1.0:9) or one number, got {text!r}")
+    raise ConfigError(f"--{name.replace('_', '-')}: expected START:STOP:NUM (e.g. 0.2:1.0:9) or one number, got {text!r}")
+
+
+def sweepable_names(method: str) -> tuple[str, ...]:
+    """The names :func:`run_sweep` takes for ``method``: :data:`SWEEPABLE` and its traced settings."""
+    return tuple(SWEEPABLE) + methods.get(method).traced_setting_names()
 
 
 def run_sweep(
-    scenario: config.Scenario,
+    scenario: Scenario,
     axes: dict[str, np.ndarray],
     chunk_size: int | None = None,
     progress: Callable[[int, int], None] | None = None,
 ) -> dict[str, Any]:
-    """Every combination of ``axes`` (names from :data:`SWEEPABLE`, file units) on the scenario.
+    """Every combination of ``axes`` (names from :func:`sweepable_names`, file units) on the scenario.
 
     Returns a dict of arrays, each shaped like the grid (len(axis 0), len(axis 1), …):
     ``collision_free``, ``min_clearance``, ``max_tracking_error``, ``first_contact_step``,
     plus ``axes`` (name → values) and ``tracking_ok`` (max tracking error ≤ 1e-3 of the arm).
     """
+    valid = sweepable_names(scenario.controller["method"])
     for name, values in axes.items():
-        if name not in SWEEPABLE:
-            raise config.ConfigError(f"sweep: cannot sweep {name!r} (valid: {', '.join(SWEEPABLE)})")
+        if name not in valid:
+            raise ConfigError(f"sweep: cannot sweep {name!r} (valid: {', '.join(valid)})")
         for value in (np.min(values), np.max(values)):
             scenario.with_controller(**{name: float(value)})  # validated as a file's value would be
-    scene = config.build_scene(scenario)
-    params = config.build_params(scenario)
-    batched = grid(params, **{SWEEPABLE[k][0]: [SWEEPABLE[k][1](v) for v in vals] for k, vals in axes.items()})
+    scene = scenarios.build_scene(scenario)
+    params = scenarios.build_params(scenario)
+    field = lambda k: SWEEPABLE[k] if k in SWEEPABLE else (k, float)  # noqa: E731
+    batched = grid(params, **{field(k)[0]: [field(k)[1](v) for v in vals] for k, vals in axes.items()})
     summary, _ = batch_rollout(
         scene, batched, method=scenario.controller["method"], chunk_size=chunk_size, progress=progress
     )

@@ -16,8 +16,9 @@ tuned d_s the optimiser would simply lower d_s), e_k the tracking error, R the a
 of clearance against d*; it is ≈ (d* - c)/d* inside the safe distance and ≈ 0 outside.
 
 Tuned (kept valid by construction): d_s, Δω (one global value), the null-space gain and the
-damping through softplus, the tracking gain through 2·sigmoid (the file's range is (0, 2]).
-The singular threshold and the joint-step bound stay fixed.
+damping through softplus, the tracking gain through 2·sigmoid (the file's range is (0, 2]), and
+the method's own traced settings, through a sigmoid onto their bounds or a softplus where they
+have none. The singular threshold and the joint-step bound stay fixed.
 """
 
 from __future__ import annotations
@@ -25,17 +26,21 @@ from __future__ import annotations
 import dataclasses
 import math
 import time
-from typing import Any, Callable, NamedTuple
+from typing import Callable, NamedTuple
 
 import jax
 import jax.numpy as jnp
 import numpy as np
 import optax
 
-from . import compiling, config
+from . import methods
 from .batch import batch_rollout
-from .params import ControllerParams
+from .core import compiling
+from .core.params import ControllerParams
+from .core.pytree import replace
 from .rollout import advance
+from .scenarios import ConfigError, Scenario
+from .scenarios.families import stack_scenes
 from .scene import Scene
 
 TUNED = ("safe_distance", "rotation_step", "null_space_gain", "tracking_gain", "damping")
@@ -51,32 +56,69 @@ class Weights(NamedTuple):
 
 
 class Raw(NamedTuple):
-    """Unconstrained values of the tuned parameters (all () arrays)."""
+    """Unconstrained values of the tuned parameters (all () arrays); ``settings`` maps each of
+    the method's traced settings to its unconstrained value (empty for a method without)."""
 
     safe_distance: jax.Array
     rotation_step: jax.Array
     null_space_gain: jax.Array
     tracking_gain: jax.Array
     damping: jax.Array
+    settings: dict = {}  # noqa: RUF012 - a NamedTuple default, never mutated
 
 
 def _softplus_inverse(y: jax.Array) -> jax.Array:
     return y + jnp.log(-jnp.expm1(-y))
 
 
-def to_raw(params: ControllerParams) -> Raw:
-    """The tuned fields of ``params`` as unconstrained values (inverse of :func:`from_raw`)."""
+def _logit(p: jax.Array) -> jax.Array:
+    return jnp.log(p / (1.0 - p))
+
+
+def _tuned_settings(params: ControllerParams) -> tuple[str, ...]:
+    settings = params.settings
+    if settings is None:
+        return ()
+    return tuple(f.name for f in dataclasses.fields(settings) if not f.metadata.get("static"))
+
+
+def to_raw(params: ControllerParams, bounds: dict | None = None) -> Raw:
+    """The tuned fields of ``params`` as unconstrained values (inverse of :func:`from_raw`).
+
+    ``bounds``: per setting, its open interval (:attr:`jaxposture.methods.Method.bounds`)."""
+    bounds = bounds or {}
+    own = {}
+    for name in _tuned_settings(params):
+        value = jnp.asarray(getattr(params.settings, name), params.safe_distance.dtype)
+        if name in bounds:
+            low, high = bounds[name]
+            own[name] = _logit((value - low) / (high - low))
+        else:
+            own[name] = _softplus_inverse(jnp.maximum(value, 1e-6))
     return Raw(
         safe_distance=_softplus_inverse(params.safe_distance),
         rotation_step=_softplus_inverse(jnp.mean(params.rotation_step)),
         null_space_gain=_softplus_inverse(jnp.maximum(params.null_space_gain, 1e-6)),
         tracking_gain=jnp.log(params.tracking_gain / (2.0 - jnp.minimum(params.tracking_gain, 2.0 - 1e-6))),
         damping=_softplus_inverse(jnp.maximum(params.damping, 1e-6)),
+        settings=own,
     )
 
 
-def from_raw(raw: Raw, base: ControllerParams) -> ControllerParams:
-    """``base`` with the tuned fields replaced: softplus (> 0), tracking gain 2·sigmoid (0, 2)."""
+def from_raw(raw: Raw, base: ControllerParams, bounds: dict | None = None) -> ControllerParams:
+    """``base`` with the tuned fields replaced: softplus (> 0), tracking gain 2·sigmoid (0, 2),
+    a bounded setting low + (high - low)·sigmoid."""
+    bounds = bounds or {}
+    settings = base.settings
+    if raw.settings:
+        own = {}
+        for name, value in raw.settings.items():
+            if name in bounds:
+                low, high = bounds[name]
+                own[name] = low + (high - low) * jax.nn.sigmoid(value)
+            else:
+                own[name] = jax.nn.softplus(value)
+        settings = replace(settings, **own)
     return dataclasses.replace(
         base,
         safe_distance=jax.nn.softplus(raw.safe_distance),
@@ -84,6 +126,7 @@ def from_raw(raw: Raw, base: ControllerParams) -> ControllerParams:
         null_space_gain=jax.nn.softplus(raw.null_space_gain),
         tracking_gain=2.0 * jax.nn.sigmoid(raw.tracking_gain),
         damping=jax.nn.softplus(raw.damping),
+        settings=settings,
     )
 
 
@@ -121,7 +164,7 @@ def loss(
     weights: Weights = Weights(), method: str = "posture",
 ) -> jax.Array:
     """() mean :func:`episode_loss` over ``scenes`` (leading batch axis), params from ``raw``."""
-    params = from_raw(raw, base)
+    params = from_raw(raw, base, methods.get(method).bounds)
     per_scene = jax.vmap(episode_loss, in_axes=(0, None, None, None, None))
     return jnp.mean(per_scene(scenes, params, target_distance, weights, method))
 
@@ -146,13 +189,14 @@ class TuneResult(NamedTuple):
 
 
 def file_values(params: ControllerParams) -> dict[str, float]:
-    """The tuned values in scenario-file keys and units (degrees for Δω)."""
+    """The tuned values in scenario-file keys and units (degrees for Δω; settings in their own)."""
     return {
         "safe_distance": float(params.safe_distance),
         "rotation_step_deg": math.degrees(float(jnp.mean(params.rotation_step))),
         "null_space_gain": float(params.null_space_gain),
         "tracking_gain": float(params.tracking_gain),
         "damping": float(params.damping),
+        **{name: float(getattr(params.settings, name)) for name in _tuned_settings(params)},
     }
 
 
@@ -160,7 +204,7 @@ def optimizer(name: str, learning_rate: float) -> optax.GradientTransformation:
     """An optax optimiser by name (adam, sgd, adamw, …), gradients clipped to norm 1."""
     make = getattr(optax, name, None)
     if name.startswith("_") or not callable(make):
-        raise config.ConfigError(f"--optimizer: optax has no optimiser {name!r} (e.g. adam, sgd, adamw)")
+        raise ConfigError(f"--optimizer: optax has no optimiser {name!r} (e.g. adam, sgd, adamw)")
     return optax.chain(optax.clip_by_global_norm(1.0), make(learning_rate))
 
 
@@ -175,39 +219,38 @@ def tune(
     worse; the result keeps the iterate of lowest training loss, which may be ``base`` itself.
     """
     target = base.safe_distance
+    bounds = methods.get(method).bounds
 
     @jax.jit
     def update(raw, state, grad):
         updates, state = opt.update(grad, state, raw)
         return optax.apply_updates(raw, updates), state
 
-    raw = to_raw(base)
+    raw = to_raw(base, bounds)
     state = opt.init(raw)
     losses, history = [], []
     best, best_raw = 0, raw
     start = time.perf_counter()
     for i in range(iterations + 1):
         value, grad = loss_and_grad(raw, scenes, base, target, weights, method)
-        if not np.isfinite(float(value)) or not all(np.isfinite(np.asarray(g)).all() for g in grad):
+        if not np.isfinite(float(value)) or not all(np.isfinite(np.asarray(g)).all() for g in jax.tree.leaves(grad)):
             raise FloatingPointError(f"tune: non-finite loss or gradient at iteration {i}")
         losses.append(float(value))
         if losses[-1] < losses[best]:
             best, best_raw = i, raw
-        history.append(file_values(from_raw(raw, base)))
+        history.append(file_values(from_raw(raw, base, bounds)))
         if progress is not None:
             progress(i, float(value), history[-1])
         if i < iterations:
             raw, state = update(raw, state, grad)
-    return TuneResult(from_raw(best_raw, base), best, losses, history, time.perf_counter() - start)
+    return TuneResult(from_raw(best_raw, base, bounds), best, losses, history, time.perf_counter() - start)
 
 
-def evaluate(scenarios: list[config.Scenario], params: ControllerParams, method: str = "posture") -> dict[str, float]:
+def evaluate(scenarios: list[Scenario], params: ControllerParams, method: str = "posture") -> dict[str, float]:
     """Success rate, mean min clearance and RMS tracking error of ``params`` on ``scenarios``.
 
     Success: collision-free and max tracking error ≤ 1e-3 of the arm's length.
     """
-    from .suite import stack_scenes
-
     scenes = stack_scenes(scenarios, params.safe_distance.dtype)
     summary, trajectory = batch_rollout(
         scenes, params, scene_axes=0, params_axes=None, method=method, keep_trajectory=True
@@ -220,111 +263,3 @@ def evaluate(scenarios: list[config.Scenario], params: ControllerParams, method:
         "min_clearance": float(np.mean(summary.min_clearance)),
         "rms_tracking_error": float(np.sqrt(np.mean(trajectory.tracking_error**2))),
     }
-
-
-def plot_loss(path, losses: list[float], title: str) -> None:
-    """Loss against iteration, one PNG at ``path`` (Agg canvas, no pyplot)."""
-    from matplotlib.backends.backend_agg import FigureCanvasAgg
-    from matplotlib.figure import Figure
-    from matplotlib.ticker import MaxNLocator
-
-    fig = Figure(figsize=(6.0, 3.6))
-    FigureCanvasAgg(fig)
-    ax = fig.add_subplot()
-    ax.plot(np.arange(len(losses)), losses, marker="o", markersize=3, label="loss of the current parameters")
-    ax.axhline(losses[0], color="0.5", linestyle="--", linewidth=1, label="defaults (iteration 0)")
-    ax.xaxis.set_major_locator(MaxNLocator(integer=True))
-    ax.legend(fontsize=8)
-    ax.set_xlabel("iteration")
-    ax.set_ylabel("training loss [1]")
-    ax.set_title(title, fontsize=9)
-    ax.grid(alpha=0.3)
-    fig.tight_layout()
-    fig.savefig(path, dpi=130)
-
-
-def run_tune(
-    scenario: config.Scenario,
-    out,
-    *,
-    family: str | None = None,
-    scenes: int = 8,
-    iterations: int = 20,
-    learning_rate: float = 0.05,
-    optimizer_name: str = "adam",
-    train_steps: int | None = None,
-    seed: int = 0,
-    weights: Weights = Weights(),
-    dtype=jnp.float32,
-    progress: Callable[[str], None] = lambda message: None,
-) -> dict[str, Any]:
-    """Tune on ``scenario`` (or on ``scenes`` suite scenes of ``family``, 75/25 train/test split),
-    write ``out``/tuned.toml, history.json and loss.png, and return the held-out comparison.
-    ``dtype`` is that of the whole computation (float64 needs ``jax_enable_x64``).
-    """
-    import json
-    from pathlib import Path
-
-    from . import suite
-    from .runner import write_atomically
-    from .suite import stack_scenes
-
-    if iterations < 0:
-        raise config.ConfigError(f"--iterations: must be ≥ 0, got {iterations}")
-    method = scenario.controller["method"]
-    n = scenario.lengths.size
-    short = min(scenario.steps, 200)
-    spatial = scenario.dimension == 3
-    families = suite.SPATIAL_FAMILIES if spatial else suite.FAMILIES  # a family of the scenario's dimension
-    if family is not None:
-        if family not in families:
-            raise config.ConfigError(f"--family: unknown family {family!r} for a {scenario.dimension}-D scenario "
-                                     f"(valid: {', '.join(families)})")
-        if scenes < 2:
-            raise config.ConfigError(f"--scenes: need at least 2 (train and test), got {scenes}")
-        pool = [s.with_controller(**{k: v for k, v in scenario.controller.items() if k != "method"})
-                for s in suite.make_family(family, scenes, seed=seed, num_links=n, steps=short)]
-        split = max(1, min(scenes - 1, round(0.75 * scenes)))
-        train, test = pool[:split], pool[split:]
-        held_out = f"{len(test)} held-out {family} scenes (seeds {seed + split}…{seed + scenes - 1}, {short} steps)"
-    else:
-        check = families[0]  # clutter or clutter3d
-        train = [scenario]
-        test = [s.with_controller(**{k: v for k, v in scenario.controller.items() if k != "method"})
-                for s in suite.make_family(check, 4, seed=1000 + seed, num_links=n, steps=short)]
-        held_out = f"{len(test)} held-out {check} scenes (seeds {1000 + seed}…{1003 + seed}, {short} steps, {n} links)"
-    base = config.build_params(scenario, dtype)
-    batch = truncate(stack_scenes(train, base.safe_distance.dtype), train_steps)
-    progress(f"tuning on {len(train)} scene(s) × {batch.num_steps} steps, {iterations} iterations of {optimizer_name} (lr {learning_rate:g})")
-
-    def report(i, value, values):
-        shown = ", ".join(f"{k}={v:.4g}" for k, v in values.items())
-        progress(f"iteration {i:>3}/{iterations}: loss {value:.5g}  ({shown})")
-
-    result = tune(batch, base, iterations, optimizer(optimizer_name, learning_rate), weights, method, report)
-    progress(f"tuned in {result.wall_s:.1f} s (compile included); keeping iteration {result.best_iteration} "
-             f"(lowest training loss); evaluating on {held_out}")
-    before = evaluate(test, base, method)
-    after = evaluate(test, result.params, method)
-    tuned_values = file_values(result.params)
-    tuned_scenario = scenario.with_controller(**tuned_values)
-
-    def write(folder: Path) -> None:
-        if scenario.dimension == 3:
-            from .config3d import to_toml
-        else:
-            to_toml = suite.to_toml
-        (folder / "tuned.toml").write_text(to_toml(tuned_scenario))
-        history = {"loss": result.loss, "params": result.history, "weights": weights._asdict(),
-                   "train_scenes": [s.name for s in train], "train_steps": batch.num_steps,
-                   "best_iteration": result.best_iteration,
-                   "held_out": {"scenes": [s.name for s in test], "defaults": before, "tuned": after}}
-        (folder / "history.json").write_text(json.dumps(history, indent=2) + "\n")
-        plot_loss(folder / "loss.png", result.loss,
-                  f"{scenario.name}: training loss falls as {optimizer_name} tunes the gains "
-                  f"({len(train)} scene{'s' if len(train) > 1 else ''}, {batch.num_steps} steps)")
-
-    write_atomically(Path(out), write)
-    return {"before": before, "after": after, "defaults": file_values(base), "tuned": tuned_values,
-            "held_out": held_out, "wall_s": result.wall_s, "loss": result.loss,
-            "best_iteration": result.best_iteration}

@@ -10,7 +10,7 @@ from __future__ import annotations
 import jax
 import jax.numpy as jnp
 
-from ._pytree import pytree_dataclass
+from ..core.pytree import pytree_dataclass
 
 
 @pytree_dataclass

@@ -1,8 +1,8 @@
 """The posture-generation principle (Sect. 3) and its collision avoidance in 3-D (Eqs. 15–17, 23–25).
 
-The spatial counterpart of :mod:`jaxposture.posture`: one call of :func:`posture_velocity` turns
+The spatial counterpart of :mod:`jaxposture.planar.posture`: one call of :func:`posture_velocity` turns
 the arm's state, the obstacles and the end-effector's displacement this step into z, the joint
-velocity toward a collision-free posture (Eq. 14), for a :class:`~jaxposture.spatial.SpatialArm`.
+velocity toward a collision-free posture (Eq. 14), for a :class:`~jaxposture.spatial.kinematics.SpatialArm`.
 
 Symbols: for link i, O_i = H_{i+1} - H_i, l_i = ‖L_i‖, ẋ_{i+1} the motion of its distal joint
 (ẋ_{n+1} = ẋ_e). The link is translated by ẋ_{i+1}, then turned about its distal end
@@ -10,47 +10,31 @@ A = H_{i+1} + ẋ_{i+1}. Its absolute angles (θ̃_i1, θ̃_i2) are the spherica
 world frame, O_i = l_i [cos θ̃_i1 sin θ̃_i2, sin θ̃_i1 sin θ̃_i2, cos θ̃_i2] (Eq. 17).
 
 Obstacles are a pytree whose every leaf has a leading axis P (one entry per obstacle; by
-default a padded :class:`~jaxposture.geometry3d.Polyhedron` from ``pad_polyhedra``), and
+default a padded :class:`~jaxposture.spatial.geometry.Polyhedron` from ``pad_polyhedra``), and
 ``distance`` is the per-pair function ``distance(p0, p1, obstacle) -> (d, h (3,), normal (3,))``
 on one entry: signed distance from the segment [p0, p1] to the obstacle, the closest point h on
 the segment, and the unit escape direction from the obstacle toward the segment. The default is
-:func:`jaxposture.geometry3d.escape_terms3d`; any function of that shape (spheres, say) can be
+:func:`jaxposture.spatial.geometry.escape_terms`; any function of that shape (spheres, say) can be
 passed instead. It is a static choice: under ``jax.jit`` close over it or mark it static.
 """
 
 from __future__ import annotations
 
-from typing import Any, Callable, NamedTuple
+from typing import Any, Callable
 
 import jax
 import jax.numpy as jnp
 
-from . import baselines3d
-from .control import resolve_rates
-from .params import ControllerParams
-from .posture import compromise, wrap_angle
-from .spatial import SpatialArm, direction, end_effector, frames, jacobian, joint_angles, joint_positions
+from ..core.numerics import safe_norm, safe_normalize, wrap_angle
+from ..core.params import ControllerParams
+from .geometry import escape_terms
+from .kinematics import SpatialArm, direction, frames, joint_angles
 
 PairTerms = Callable[[jax.Array, jax.Array, Any], tuple[jax.Array, jax.Array, jax.Array]]
 Obstacles = Any  # a pytree, every leaf (P, ...)
 
 
-def _default_distance() -> PairTerms:
-    from .geometry3d import escape_terms3d  # imported late: geometry3d is optional here
 
-    return escape_terms3d
-
-
-def _safe_norm(v: jax.Array) -> jax.Array:
-    squared = jnp.sum(v * v, axis=-1)
-    positive = squared > 0
-    return jnp.where(positive, jnp.sqrt(jnp.where(positive, squared, 1.0)), 0.0)  # double where
-
-
-def _safe_normalize(v: jax.Array) -> jax.Array:
-    norm = _safe_norm(v)
-    positive = norm > 0
-    return jnp.where(positive, v / jnp.where(positive, norm, 1.0), 0.0)  # 0 for v = 0
 
 
 def _rotate_about(v: jax.Array, axis: jax.Array, angle: jax.Array) -> jax.Array:
@@ -68,14 +52,14 @@ def tilt_axis(orientation: jax.Array, reference: jax.Array) -> jax.Array:
     noise cannot pick it.
     """
     z = jnp.array([0.0, 0.0, 1.0], orientation.dtype)
-    weight = jnp.sqrt(jnp.finfo(orientation.dtype).eps) * _safe_norm(orientation)
-    return _safe_normalize(jnp.cross(z, orientation) + weight * jnp.cross(z, reference))
+    weight = jnp.sqrt(jnp.finfo(orientation.dtype).eps) * safe_norm(orientation)
+    return safe_normalize(jnp.cross(z, orientation) + weight * jnp.cross(z, reference))
 
 
-def eq23_squared_distance(
+def squared_distance(
     angles: jax.Array, pivot: jax.Array, lever: jax.Array, k: jax.Array
 ) -> jax.Array:
-    """d_ij²(θ̃_i1, θ̃_i2), Eq. (19) in 3-D: squared distance from the rotated closest point to k.
+    """d_ij²(θ̃_i1, θ̃_i2), Eq. (19) in 3-D (the planar :func:`jaxposture.planar.posture.squared_distance`): squared distance from the rotated closest point to k.
 
     Args:
       angles: (2,) spherical angles (θ̃_i1, θ̃_i2) of the link direction [rad] (Eq. 17).
@@ -87,7 +71,7 @@ def eq23_squared_distance(
     return jnp.sum((h - k) ** 2)
 
 
-def eq23_scaled_gradient(
+def scaled_gradient(
     orientation: jax.Array, lever: jax.Array, normal: jax.Array, axis: jax.Array
 ) -> jax.Array:
     """Eq. (23), derived by hand: (1 / (d_ij ‖L_i‖)) · ∂(d_ij²)/∂θ̃_ig for g = 1, 2, as (2,).
@@ -139,13 +123,18 @@ def escape_angles(
     terms = jax.vmap(distance, in_axes=(None, None, 0))(proximal, pivot, obstacles)
     dist, h, normal = (x.astype(orientation.dtype) for x in terms)  # the arm's dtype throughout
     d = dist - radius
-    lever = _safe_norm(pivot[None, :] - h)
-    grad = jax.vmap(eq23_scaled_gradient, in_axes=(None, 0, 0, None))(orientation, lever, normal, axis)
+    lever = safe_norm(pivot[None, :] - h)
+    grad = jax.vmap(scaled_gradient, in_axes=(None, 0, 0, None))(orientation, lever, normal, axis)
     # Eq. (23); departs for d < 0 (penetration), as the planar code: the factor is held at 1.
     closeness = 1.0 - (jnp.maximum(d, 0.0) / safe_distance) ** 2
     near = (d < safe_distance) & active
     angles = jnp.where(near[:, None], grad * (closeness * rotation_step)[..., None], 0.0)
     return angles, jnp.where(active, d, jnp.inf)
+
+
+def compromise(angles: jax.Array) -> jax.Array:
+    """Eq. (24): per angle g, largest positive plus most negative escape angle, (P, 2) -> (2,)."""
+    return jnp.max(jnp.where(angles > 0, angles, 0.0), axis=0) + jnp.min(jnp.where(angles < 0, angles, 0.0), axis=0)
 
 
 def _elbow(
@@ -162,10 +151,10 @@ def _elbow(
     at weight √ε l_1) chooses the side, as the joint's own θ_12 would.
     """
     D = target - base
-    r = _safe_norm(D)
+    r = safe_norm(D)
     reached = r > 0
     r_safe = jnp.where(reached, r, 1.0)
-    unit = jnp.where(reached, D / r_safe, _safe_normalize(elbow - base))
+    unit = jnp.where(reached, D / r_safe, safe_normalize(elbow - base))
     along = jnp.clip((l1**2 + r**2 - l2**2) / (2.0 * r_safe), -l1, l1)  # clamp: out of reach
     # Circle radius, shrunk by 64ε l_1² under the root: at (near) full stretch, rounding in r
     # would otherwise bend the base links by ~√ε in an arbitrary plane (sqrt amplifies it).
@@ -176,7 +165,7 @@ def _elbow(
     weight = jnp.sqrt(jnp.finfo(D.dtype).eps) * l1
     offset = (elbow - centre) + weight * reference
     offset = offset - jnp.dot(offset, unit) * unit
-    return centre + spread * _safe_normalize(offset)
+    return centre + spread * safe_normalize(offset)
 
 
 def desired_orientations(
@@ -195,12 +184,12 @@ def desired_orientations(
       obstacles: pytree of (P, ...) leaves; active: (P,) bool, padding slots never act.
       end_effector_motion: (3,) ẋ_e, the end-effector displacement this step [length].
       params: controller parameters (d_s, Δω).
-      distance: the per-pair function (module docstring); None for geometry3d.escape_terms3d.
+      distance: the per-pair function (module docstring); None for spatial.geometry.escape_terms.
 
     Returns:
       (n, 3) O^d, and (n,) the smallest d_ij of each translated link (inf for links 1, 2).
     """
-    distance = _default_distance() if distance is None else distance
+    distance = escape_terms if distance is None else distance
     n = arm.num_links
     assert n >= 3 and theta.shape == (n, 2), f"theta must be (n >= 3, 2), got {theta.shape}"
     R = frames(theta)
@@ -218,7 +207,7 @@ def desired_orientations(
             pivot, orientation, axis, obstacles, active, arm.radius, params.safe_distance, step,
             distance,
         )  # fmt: skip
-        rotation = jax.vmap(compromise, in_axes=1)(angles)  # Eq. (24), per angle g = 1, 2
+        rotation = compromise(angles)  # Eq. (24)
         # Eq. (25): R(Δθ̃_i1, Δθ̃_i2) acts on the absolute angles of the link direction, i.e.
         # O^d has spherical angles (θ̃_i1 + Δθ̃_i1, θ̃_i2 + Δθ̃_i2) (Eq. 17). Written as turns,
         # R_z(Δθ̃_i1) R_k(Δθ̃_i2) O_i, which is the same and exact at Δθ̃ = 0 (no atan2 round trip).
@@ -249,7 +238,7 @@ def posture_velocity(
     """z: (n, 2) joint velocity toward the collision-free posture, z = θ^d - θ (Eq. 14) [rad/step].
 
     Same arguments as :func:`desired_orientations`. θ^d comes from O^d by the inverse of Eq. 17,
-    base up (:func:`jaxposture.spatial.joint_angles`), and z is wrapped to (-π, π]. z has the
+    base up (:func:`jaxposture.spatial.kinematics.joint_angles`), and z is wrapped to (-π, π]. z has the
     shape of theta; the controller uses z.reshape(-1), matching the Jacobian's columns.
 
     Joint limits (arm.joint_limits not None): θ^d is clipped into them. This is simpler than
@@ -263,90 +252,3 @@ def posture_velocity(
     if arm.joint_limits is not None:
         desired = jnp.clip(desired, arm.joint_limits[..., 0], arm.joint_limits[..., 1])
     return wrap_angle(desired - theta)
-
-
-def clearance(
-    arm: SpatialArm,
-    theta: jax.Array,
-    obstacles: Obstacles,
-    active: jax.Array,
-    distance: PairTerms | None = None,
-) -> jax.Array:
-    """() smallest signed distance between any link (a capsule of arm.radius) and any obstacle.
-
-    Args: theta (n, 2) [rad]; obstacles a pytree of (P, ...) leaves; active (P,) bool;
-    distance the per-pair function (module docstring), None for geometry3d.escape_terms3d.
-    """
-    distance = _default_distance() if distance is None else distance
-    H = joint_positions(arm, theta)
-    pair = jax.vmap(distance, in_axes=(None, None, 0))  # one link, every obstacle
-    d = jax.vmap(lambda p0, p1: pair(p0, p1, obstacles)[0])(H[:-1], H[1:])  # (n, P)
-    return jnp.min(jnp.where(active[None, :], d, jnp.inf)) - arm.radius
-
-
-def _zero_velocity(arm, theta, obstacles, active, end_effector_motion, params, distance=None):
-    del arm, obstacles, active, end_effector_motion, params, distance
-    return jnp.zeros_like(theta)
-
-
-METHODS: dict[str, Callable[..., jax.Array]] = {
-    "posture": posture_velocity,  # the paper: Eqs. 4–17, 23–25
-    "pseudoinverse": _zero_velocity,  # z = 0: tracking only, no avoidance
-    "potential-field": baselines3d.potential_field_velocity,  # gradient projection (ref. 14)
-    "maciejewski-klein": baselines3d.maciejewski_klein_velocity,  # task priority (ref. 21)
-    "velocity-damper": baselines3d.velocity_damper_velocity,  # a QP per step (damper.py)
-}
-
-
-class StepInfo(NamedTuple):
-    """Diagnostics of one spatial control step.
-
-    Attributes:
-      z: (n, 2) the null-space velocity z before the gain [rad/step].
-      joint_step: (n, 2) the joint step Δθ taken [rad].
-      end_effector_motion: (3,) ẋ_e commanded this step [length].
-    """
-
-    z: jax.Array
-    joint_step: jax.Array
-    end_effector_motion: jax.Array
-
-
-def spatial_posture_step(
-    arm: SpatialArm,
-    obstacles: Obstacles,
-    active: jax.Array,
-    theta: jax.Array,
-    target: jax.Array,
-    next_target: jax.Array,
-    params: ControllerParams,
-    method: str = "posture",
-    distance: PairTerms | None = None,
-) -> tuple[jax.Array, StepInfo]:
-    """One on-line control step θ_k → θ_{k+1} of a spatial arm (as control.posture_step).
-
-    Args:
-      arm: the arm. obstacles: pytree of (P, ...) leaves, now; active: (P,) bool.
-      theta: (n, 2) relative joint angles now [rad].
-      target: (3,) where the end-effector should be now; next_target: (3,) at the next step.
-      params: controller parameters.
-      method: static name, a key of :data:`METHODS`.
-      distance: static per-pair function (module docstring); None for geometry3d's.
-
-    Returns:
-      θ_{k+1}: (n, 2) and the step's :class:`StepInfo`.
-
-    ẋ_e = (next_target - target) + k_t (target - x_e); Δθ from control.resolve_rates (Eq. 3 on
-    the flat (2n,) vectors with J: (3, 2n)), cut at the joint limits as in the planar step.
-    """
-    try:
-        z_fn = METHODS[method]
-    except KeyError:
-        raise ValueError(f"unknown method {method!r}; valid: {sorted(METHODS)}") from None
-    x_e = end_effector(arm, theta)
-    motion = (next_target - target) + params.tracking_gain * (target - x_e)
-    z = z_fn(arm, theta, obstacles, active, motion, params, distance)
-    step = resolve_rates(jacobian(arm, theta), motion, z.reshape(-1), params).reshape(theta.shape)
-    if arm.joint_limits is not None:
-        step = jnp.clip(theta + step, arm.joint_limits[..., 0], arm.joint_limits[..., 1]) - theta
-    return theta + step, StepInfo(z=z, joint_step=step, end_effector_motion=motion)

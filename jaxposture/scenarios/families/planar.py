@@ -1,18 +1,18 @@
-"""Seeded families of random scenes for measuring controllers: clutter, corridors, crossings.
+"""Seeded families of random planar scenes for measuring controllers: clutter, corridors, crossings.
 
 Every scene is valid (initial pose clear of obstacles, the end-effector path clear of them and
-within reach, the base links clear, since Sect. 3 gives them no avoidance) and, within one
-family call, of equal padded shape, so a whole family batches into one program.
+within reach, the base links clear, since Sect. 3 gives them no avoidance).
 """
 
 from __future__ import annotations
 
 import numpy as np
 
-from . import config, suite3d
+from .. import planar
+from ..planar import Polygon
+from ..schema import Scenario
 
 FAMILIES = ("clutter", "corridor", "crossing")
-SPATIAL_FAMILIES = suite3d.FAMILIES  # 3-D scenes (jaxposture.suite3d), made by the same calls
 
 
 def _convex_polygon(rng: np.random.Generator, centre: np.ndarray, radius: float, vertices: int) -> np.ndarray:
@@ -110,14 +110,10 @@ def _clear(poly, joints, waypoints, base_links_gap=1.0, arm_gap=0.35, path_gap=0
 
 
 def make_scene(family: str, seed: int, num_links: int = 10, num_obstacles: int = 8, reach: float = 20.0,
-               steps: int = 400, safe_distance: float = 0.7) -> config.Scenario:
-    """One valid random scene of ``family`` (see :data:`FAMILIES`; a family of
-    :data:`SPATIAL_FAMILIES` gives a 3-D scene of :func:`jaxposture.suite3d.make_scene`),
-    reproducible from ``seed``."""
-    if family in SPATIAL_FAMILIES:
-        return suite3d.make_scene(family, seed, num_links, num_obstacles, reach, steps, safe_distance)
+               steps: int = 400, safe_distance: float = 0.7) -> Scenario:
+    """One valid random planar scene of ``family`` (see :data:`FAMILIES`), reproducible from ``seed``."""
     if family not in FAMILIES:
-        raise ValueError(f"unknown family {family!r} (valid: {', '.join(FAMILIES + SPATIAL_FAMILIES)})")
+        raise ValueError(f"unknown family {family!r} (valid: {', '.join(FAMILIES)})")
     rng = np.random.default_rng([FAMILIES.index(family), num_links, seed])
     lengths, angles = _arm(rng, num_links, reach)
     base = np.zeros(2)
@@ -125,7 +121,7 @@ def make_scene(family: str, seed: int, num_links: int = 10, num_obstacles: int =
     waypoints = _path(rng, joints, reach, family)
     dt = 0.01
     duration = steps * dt
-    polygons: list[config.Polygon] = []
+    polygons: list[Polygon] = []
     tries = 0
     while len(polygons) < num_obstacles and tries < 400:
         tries += 1
@@ -162,7 +158,7 @@ def make_scene(family: str, seed: int, num_links: int = 10, num_obstacles: int =
             continue
         if any(_segment_polygon_gap(q.vertices[0], q.vertices[0], poly) == 0 for q in polygons):
             continue
-        polygons.append(config.Polygon(poly, velocity))
+        polygons.append(Polygon(poly, velocity))
     data = {
         "name": f"{family}-{num_links}-{seed}",
         "arm": {"lengths": lengths.tolist(), "base": base.tolist(), "initial_angles_deg": np.degrees(angles).tolist()},
@@ -171,48 +167,4 @@ def make_scene(family: str, seed: int, num_links: int = 10, num_obstacles: int =
         "simulation": {"dt": dt},
         "obstacles": [{"vertices": p.vertices.tolist(), "velocity": p.velocity.tolist()} for p in polygons],
     }
-    return config.parse(data)
-
-
-def make_family(family: str, count: int, seed: int = 0, **kwargs) -> list[config.Scenario]:
-    """``count`` scenes of one family with seeds seed … seed+count-1."""
-    return [make_scene(family, seed + i, **kwargs) for i in range(count)]
-
-
-def to_toml(scenario: config.Scenario) -> str:
-    """A scenario file that loads back to ``scenario`` (3-D ones by :func:`jaxposture.config3d.to_toml`)."""
-    if scenario.dimension == 3:
-        from .config3d import to_toml as spatial_to_toml
-
-        return spatial_to_toml(scenario)
-    f = lambda xs: "[" + ", ".join(f"{x:.10g}" for x in xs) + "]"
-    lines = [f'name = "{scenario.name}"', "", "[arm]", f"lengths = {f(scenario.lengths)}",
-             f"base = {f(scenario.base)}", f"initial_angles_deg = {f(np.degrees(scenario.initial_angles))}",
-             f"link_radius = {scenario.link_radius:.10g}", "", "[controller]"]
-    for key, value in scenario.controller.items():
-        lines.append(f'{key} = "{value}"' if isinstance(value, str) else f"{key} = {value:.10g}")
-    lines += ["", "[path]", "waypoints = [" + ", ".join(f(w) for w in scenario.waypoints) + "]",
-              f"steps = {scenario.steps}", "", "[simulation]", f"dt = {scenario.dt:.10g}"]
-    for p in scenario.obstacles:
-        lines += ["", "[[obstacles]]", "vertices = [" + ", ".join(f(v) for v in p.vertices) + "]",
-                  f"velocity = {f(p.velocity)}"]
-    return "\n".join(lines) + "\n"
-
-
-def stack_scenes(scenarios: list[config.Scenario], dtype=None):
-    """One batched :class:`~jaxposture.scene.Scene` (leading axis = scene) of equal padded shape."""
-    from .batch import stack
-
-    sizes = {(s.lengths.size, s.steps, s.dimension) for s in scenarios}
-    if len(sizes) != 1:
-        raise ValueError(f"scenes must share the number of links, steps and dimension to batch, got {sorted(sizes)}")
-    if scenarios[0].dimension == 3:
-        from .config3d import build_scene
-        from .scene3d import hull_sizes
-
-        counts = hull_sizes([o.hull for s in scenarios for o in s.obstacles])
-        P = max(len(s.obstacles) for s in scenarios)
-        return stack([build_scene(s, dtype or config._default_dtype(), num_polygons=P, sizes=counts) for s in scenarios])
-    V = max(max((len(p.vertices) for p in s.obstacles), default=3) for s in scenarios)
-    P = max(len(s.obstacles) for s in scenarios)
-    return stack([config.build_scene(s, dtype, num_vertices=V, num_polygons=P) for s in scenarios])
+    return planar.parse(data)

@@ -1,6 +1,6 @@
 """Seeded families of random 3-D scenes: spatial arms among convex polyhedra, static or closing in.
 
-The spatial counterpart of :mod:`jaxposture.suite`, with the same families and rules: every scene
+The spatial counterpart of :mod:`.planar`, with the same families and rules: every scene
 is valid (initial pose clear, the end-effector path clear of every obstacle and within reach, the
 two base links clear, since Sect. 3 gives them no avoidance), and a family stacks into one batch.
 
@@ -16,7 +16,8 @@ from __future__ import annotations
 
 import numpy as np
 
-from . import config
+from .. import spatial
+from ..schema import Scenario, polyline_targets
 
 FAMILIES = ("clutter3d", "corridor3d", "crossing3d")
 
@@ -34,7 +35,7 @@ def _rotation(angle1: float, angle2: float) -> np.ndarray:
 
 
 def _chain(lengths: np.ndarray, angles: np.ndarray) -> np.ndarray:
-    """(n+1, 3) joints of the arm based at the origin (Eq. 16, as config3d.joint_positions)."""
+    """(n+1, 3) joints of the arm based at the origin (Eq. 16, as scenarios.spatial.joint_positions)."""
     frame, points = np.eye(3), [np.zeros(3)]
     for length, (a1, a2) in zip(lengths, angles):
         frame = frame @ _rotation(a1, a2)
@@ -67,7 +68,7 @@ def _tracker_poses(lengths: np.ndarray, angles: np.ndarray, targets: np.ndarray,
         if k % every == 0:
             poses.append(joints)
         frames, frame = [], np.eye(3)
-        for a1, a2 in theta:  # the joints' world axes (Eq. 15, as spatial.joint_axes)
+        for a1, a2 in theta:  # the joints' world axes (Eq. 15, as spatial.kinematics.joint_axes)
             c, s = np.cos(a1), np.sin(a1)
             frames.append((frame[:, 2], -s * frame[:, 0] + c * frame[:, 1]))
             frame = frame @ _rotation(a1, a2)
@@ -119,7 +120,7 @@ def _polyhedron(rng: np.random.Generator, centre: np.ndarray, radius: float) -> 
 
 
 def make_scene(family: str, seed: int, num_links: int = 10, num_obstacles: int = 8, reach: float = 20.0,
-               steps: int = 400, safe_distance: float = 0.7) -> config.Scenario:
+               steps: int = 400, safe_distance: float = 0.7) -> Scenario:
     """One valid random 3-D scene of ``family`` (see :data:`FAMILIES`), reproducible from ``seed``."""
     if family not in FAMILIES:
         raise ValueError(f"unknown family {family!r} (valid: {', '.join(FAMILIES)})")
@@ -129,7 +130,7 @@ def make_scene(family: str, seed: int, num_links: int = 10, num_obstacles: int =
     waypoints = _path(rng, joints, reach, family)
     dt = 0.01
     duration = steps * dt
-    targets = config.polyline_targets(waypoints, steps)
+    targets = polyline_targets(waypoints, steps)
     poses = _tracker_poses(lengths, angles, targets)
     swept = poses[len(poses) // 4:]  # from a quarter of the episode on
     obstacles: list[tuple[np.ndarray, np.ndarray, np.ndarray, float]] = []  # points, velocity, centre, radius
@@ -179,9 +180,4 @@ def make_scene(family: str, seed: int, num_links: int = 10, num_obstacles: int =
         "simulation": {"dt": dt},
         "obstacles": [{"vertices": p.tolist(), "velocity": v.tolist()} for p, v, _, _ in obstacles],
     }
-    return config.parse(data)
-
-
-def make_family(family: str, count: int, seed: int = 0, **kwargs) -> list[config.Scenario]:
-    """``count`` scenes of one family with seeds seed … seed+count-1."""
-    return [make_scene(family, seed + i, **kwargs) for i in range(count)]
+    return spatial.parse(data)

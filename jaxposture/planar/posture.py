@@ -14,9 +14,10 @@ from __future__ import annotations
 import jax
 import jax.numpy as jnp
 
-from .geometry import _turning_terms, _edge_rows
+from ..core.numerics import wrap_by_rounding
+from ..core.params import ControllerParams
+from .geometry import edge_rows, turning_terms
 from .kinematics import PlanarArm, absolute_angles, joint_positions, link_vectors
-from .params import ControllerParams
 
 
 def _cross(a: jax.Array, b: jax.Array) -> jax.Array:
@@ -28,24 +29,9 @@ def _rotate(v: jax.Array, angle: jax.Array) -> jax.Array:
     return jnp.stack([c * v[..., 0] - s * v[..., 1], s * v[..., 0] + c * v[..., 1]], axis=-1)
 
 
-def wrap_angle(angle: jax.Array) -> jax.Array:
-    """Angle wrapped to (-π, π], smooth away from ±π."""
-    return jnp.arctan2(jnp.sin(angle), jnp.cos(angle))
 
 
-def _wrap_by_rounding(angle: jax.Array) -> jax.Array:
-    """:func:`wrap_angle` without transcendental functions: angle - 2π round(angle / 2π).
-
-    The angle itself for |angle| < π (where wrap_angle carries the rounding of sin, cos and
-    arctan2), a few ulps from it beyond; in (-π, π] like it, and with the same derivative, 1.
-    (Three transcendental functions per joint cost posture_velocity about a tenth on CPU.)
-    """
-    turns = jnp.round(angle / (2 * jnp.pi))  # round has a zero derivative
-    wrapped = angle - (2 * jnp.pi) * turns
-    return jnp.where(wrapped <= -jnp.pi, wrapped + 2 * jnp.pi, wrapped)
-
-
-def eq19_squared_distance(
+def squared_distance(
     theta_tilde: jax.Array, length: jax.Array, pivot: jax.Array, lever: jax.Array, k: jax.Array
 ) -> jax.Array:
     """d_ij²(θ̃_i) of Eq. (19): squared distance from the rotated closest point h to k.
@@ -62,7 +48,7 @@ def eq19_squared_distance(
     return jnp.sum((h - k) ** 2)
 
 
-def eq18_scaled_gradient(
+def scaled_gradient(
     orientation: jax.Array, lever: jax.Array, normal: jax.Array
 ) -> jax.Array:
     """Eq. (18), derived by hand: (1 / (d_ij ‖L_i‖)) · d(d_ij²)/dθ̃_i.
@@ -103,14 +89,14 @@ def escape_angles(
     """
     proximal = pivot - orientation
     # The polygons' edge terms once for all of them (a few kernels, not a few per vertex), edge-major.
-    per_polygon = jax.vmap(_turning_terms, in_axes=(None, None, 0, 1))
-    dist, lever, sine_num, sine_den = per_polygon(proximal, pivot, vertices, _edge_rows(vertices))
+    per_polygon = jax.vmap(turning_terms, in_axes=(None, None, 0, 1))
+    dist, lever, sine_num, sine_den = per_polygon(proximal, pivot, vertices, edge_rows(vertices))
     d = dist - radius
     # Eq. (20); departs for d < 0 (penetration): the factor is held at its maximum, 1, instead
     # of falling again, so a link inside an obstacle keeps escaping at the full rate.
     closeness = 1.0 - (jnp.maximum(d, 0.0) / safe_distance) ** 2
     near = (d < safe_distance) & active
-    # Eq. (18) as in eq18_scaled_gradient, -2 (s/l)(Ô × n̂), with s/l = lever (h = A - lever O_i)
+    # Eq. (18) as in scaled_gradient, -2 (s/l)(Ô × n̂), with s/l = lever (h = A - lever O_i)
     # and Ô × n̂ = sine_num / sine_den, times Eq. (20)'s factor. The division comes last, per
     # pair (`near` picks a non-zero denominator), for speed on CPU: XLA does not duplicate a
     # division into its consumers, so the angles are materialised once and the distance
@@ -138,7 +124,7 @@ def _two_link_angles(
     D = target - base
     r_sq = D[0] * D[0] + D[1] * D[1]  # (scalar arithmetic: a reduce or a stack is a slow kernel on CPU)
     safe = r_sq > 0
-    r = jnp.sqrt(jnp.where(safe, r_sq, 1.0))  # double where: finite gradient at r = 0
+    r = jnp.sqrt(jnp.where(safe, r_sq, 1.0))  # double where (with the next line): finite gradient at r = 0
     direction = jnp.where(safe, jnp.arctan2(D[1], jnp.where(safe, D[0], 1.0)), 0.0)
     cos_alpha = (l1**2 + r**2 - l2**2) / (2.0 * l1 * r)
     # Clip away from ±1: acos has an infinite slope there (straight or folded base links).
@@ -207,7 +193,7 @@ def desired_rotations(
     phi = absolute_angles(theta)
     elbow = jnp.where(theta[1] >= 0, 1.0, -1.0)
     phi1, phi2 = _two_link_angles(arm.base, H[2] + motion3, arm.lengths[0], arm.lengths[1], elbow)
-    base_rotations = _wrap_by_rounding(jnp.stack([phi1, phi2]) - phi[:2])
+    base_rotations = wrap_by_rounding(jnp.stack([phi1, phi2]) - phi[:2])
     closest = jnp.concatenate([jnp.full((2,), jnp.inf, closest.dtype), closest])
     return jnp.concatenate([base_rotations, rotations]), closest
 
@@ -226,4 +212,4 @@ def posture_velocity(
     """
     rotations, _ = desired_rotations(arm, theta, vertices, active, end_effector_motion, params)
     previous = jnp.concatenate([jnp.zeros((1,), rotations.dtype), rotations[:-1]])
-    return _wrap_by_rounding(rotations - previous)
+    return wrap_by_rounding(rotations - previous)

@@ -12,7 +12,8 @@ from __future__ import annotations
 import jax
 import jax.numpy as jnp
 
-from ._pytree import pytree_dataclass
+from ..core.numerics import safe_sqrt
+from ..core.pytree import pytree_dataclass
 
 
 @pytree_dataclass
@@ -36,11 +37,6 @@ class SpatialArm:
     def num_links(self) -> int:
         return self.lengths.shape[-1]
 
-
-def _safe_sqrt(x: jax.Array) -> jax.Array:
-    positive = x > 0
-    # Double where: sqrt never sees 0, so its infinite slope there never reaches a gradient.
-    return jnp.where(positive, jnp.sqrt(jnp.where(positive, x, 1.0)), 0.0)
 
 
 def rotation(angle1: jax.Array, angle2: jax.Array) -> jax.Array:
@@ -137,10 +133,10 @@ def relative_angles(parent: jax.Array, orientation: jax.Array, current: jax.Arra
     # may cross zero smoothly instead of θ_1 jumping by π.
     along = u[0] * jnp.cos(current[0]) + u[1] * jnp.sin(current[0])
     branch = jnp.where(along < 0, -1.0, 1.0).astype(u.dtype)
-    tilt = _safe_sqrt(u[0] ** 2 + u[1] ** 2)
+    tilt = safe_sqrt(u[0] ** 2 + u[1] ** 2)
     nonzero = (tilt > 0) | (u[2] != 0)  # double where against atan2(0, 0) for u = 0
     angle2 = branch * jnp.where(nonzero, jnp.arctan2(tilt, jnp.where(nonzero, u[2], 1.0)), 0.0)
-    bias = jnp.sqrt(jnp.finfo(u.dtype).eps) * _safe_sqrt(jnp.sum(u**2))
+    bias = jnp.sqrt(jnp.finfo(u.dtype).eps) * safe_sqrt(jnp.sum(u**2))
     x = branch * u[0] + bias * jnp.cos(current[0])
     y = branch * u[1] + bias * jnp.sin(current[0])
     # Double where: atan2(0, 0) (only for u = 0) has a NaN gradient, so it is never evaluated.

@@ -1,6 +1,6 @@
 """Spatial geometry: distances between a segment (an arm link) and a convex polyhedron (obstacle).
 
-The 3-D counterpart of :mod:`jaxposture.geometry`. Every device function takes ONE segment and ONE
+The 3-D counterpart of :mod:`jaxposture.planar.geometry`. Every device function takes ONE segment and ONE
 polyhedron; batch with `jax.vmap`. The code is branch-free, so it runs under `jax.jit`, `jax.vmap`
 and `jax.grad`, with finite values and reverse-mode gradients everywhere: distance 0, vertices,
 segments parallel to faces or edges, zero-length segments and segments inside are guarded by the
@@ -35,7 +35,7 @@ penetration depth (the minimum translation distance), not a bound.
 
 Under ``vmap`` the code works on component arrays (x, y, z separately, each (V,), (E,) or (F,)):
 arrays with a minor axis of 3 vectorise badly on CPU. The loops over features are array
-operations rather than unrolled Python as in :mod:`jaxposture.geometry`: on CPU that runs as fast
+operations rather than unrolled Python as in :mod:`jaxposture.planar.geometry`: on CPU that runs as fast
 here (XLA copies an unrolled loop's cheap chains into every consumer) and compiles about 10x faster.
 """
 
@@ -47,7 +47,8 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from jaxposture._pytree import pytree_dataclass
+from ..core.numerics import safe_inverse, safe_sqrt
+from ..core.pytree import pytree_dataclass
 
 Array = jax.Array
 
@@ -265,16 +266,6 @@ def _check(p0: Array, p1: Array, polyhedron: Polyhedron) -> None:
     assert u.ndim == 2 and u.shape[1] == 3, f"edge_directions must be (D, 3), got {u.shape}"
 
 
-def _inv(x):
-    """1/x, and 0 where x == 0 (double where: finite gradient there)."""
-    nonzero = x != 0
-    return jnp.where(nonzero, 1.0 / jnp.where(nonzero, x, 1.0), 0.0)
-
-
-def _sqrt(x):
-    """sqrt(x) for x >= 0, with gradient 0 (not inf) at 0 (double where)."""
-    positive = x > 0
-    return jnp.where(positive, jnp.sqrt(jnp.where(positive, x, 1.0)), 0.0)
 
 
 # Points and directions are triples of arrays: (x, y, z), each () or one entry per feature.
@@ -328,7 +319,7 @@ def _closest_pair(p0, p1, polyhedron: Polyhedron):
     p0 + tau s from the winner's segment parameter tau, k from its feature.
     """
     s = _sub(p1, p0)
-    s_inv_sq = _inv(_dot(s, s))
+    s_inv_sq = safe_inverse(_dot(s, s))
     # Each vertex onto the segment.
     v = _xyz(polyhedron.vertices)
     to_vertex = _sub(v, p0)
@@ -339,14 +330,14 @@ def _closest_pair(p0, p1, polyhedron: Polyhedron):
     a = _xyz(polyhedron.edges[:, 0])
     e = _sub(_xyz(polyhedron.edges[:, 1]), a)
     m = _cross(s, e)
-    m_inv_sq = _inv(_dot(m, m))
+    m_inv_sq = safe_inverse(_dot(m, m))
     to_edge = _sub(a, p0)
     tau_line = _dot(_cross(to_edge, e), m) * m_inv_sq
     t_line = _dot(_cross(to_edge, s), m) * m_inv_sq
     line_ok = (m_inv_sq > 0) & (tau_line >= 0) & (tau_line <= 1) & (t_line >= 0) & (t_line <= 1)
     gap_line = _sub(_scale(s, tau_line), _add(to_edge, _scale(e, t_line)))
     # Each segment end onto each edge.
-    e_inv_sq = _inv(_dot(e, e))
+    e_inv_sq = safe_inverse(_dot(e, e))
     t0 = jnp.clip(-_dot(to_edge, e) * e_inv_sq, 0.0, 1.0)
     gap0 = _sub(_scale(to_edge, -1.0), _scale(e, t0))
     t1 = jnp.clip(_dot(_sub(p1, a), e) * e_inv_sq, 0.0, 1.0)
@@ -395,7 +386,7 @@ def _clip(p0, p1, polyhedron: Polyhedron):
     n = _xyz(polyhedron.normals)
     room = _dot(_sub(_xyz(polyhedron.face_points), p0), n)  # >= 0: p0 on the inner side
     rate = _dot(n, s)
-    ratio = room * _inv(rate)
+    ratio = room * safe_inverse(rate)
     enter = jnp.maximum(0.0, jnp.max(jnp.where(rate < 0, ratio, -jnp.inf)))
     # Parallel to a plane and outside it: nothing is inside (leave < enter).
     leave = jnp.where(rate > 0, ratio, jnp.where((rate == 0) & (room < 0), -1.0, jnp.inf))
@@ -417,7 +408,7 @@ def _separating_axis(p0, p1, polyhedron: Polyhedron):
     face_gap = jnp.minimum(_dot(n, p0), _dot(n, p1)) - _dot(n, _xyz(polyhedron.face_points))
     m = _cross(s, _xyz(polyhedron.edge_directions))
     m_sq = _dot(m, m)
-    inv_length = _inv(_sqrt(m_sq))
+    inv_length = safe_inverse(safe_sqrt(m_sq))
     spread = _outer(_xyz(polyhedron.vertices), m)  # (V, D): the polyhedron's extent along each m
     on0, on1 = _dot(m, p0), _dot(m, p1)  # both ends: rounding leaves m slightly off normal to s
     above = (jnp.minimum(on0, on1) - jnp.max(spread, axis=0)) * inv_length
@@ -442,7 +433,7 @@ def _unsigned(p0, p1, polyhedron: Polyhedron):
     meet, common = _clip(p0, p1, polyhedron)
     h, k = _where(meet, common, h), _where(meet, common, k)
     gap = _sub(h, k)
-    return _sqrt(_dot(gap, gap)), h, k
+    return safe_sqrt(_dot(gap, gap)), h, k
 
 
 def segment_polyhedron_distance(
@@ -476,9 +467,9 @@ def _contact(p0, p1, polyhedron: Polyhedron):
     separation, axis = _separating_axis(p0, p1, polyhedron)
     separated = separation > 0
     gap = _sub(h, k)
-    distance = _sqrt(_dot(gap, gap))
+    distance = safe_sqrt(_dot(gap, gap))
     reliable = separated & (distance > _noise_floor(jnp.stack(p0), jnp.stack(p1), polyhedron))
-    normal = _where(reliable, _scale(gap, _inv(jnp.where(reliable, distance, 1.0))), axis)
+    normal = _where(reliable, _scale(gap, safe_inverse(jnp.where(reliable, distance, 1.0))), axis)
     return separated, distance, h, k, separation, axis, normal
 
 
@@ -523,7 +514,7 @@ def signed_segment_polyhedron_distance(
     return jnp.where(separated, distance, -depth), jnp.stack(h), jnp.stack(k), jnp.stack(normal)
 
 
-def signed_distance3d(p0: Array, p1: Array, polyhedron: Polyhedron) -> Array:
+def signed_distance(p0: Array, p1: Array, polyhedron: Polyhedron) -> Array:
     """() the signed distance of :func:`signed_segment_polyhedron_distance` alone (no second
     pass, no witnesses): what clearance checks need."""
     _check(p0, p1, polyhedron)
@@ -531,10 +522,10 @@ def signed_distance3d(p0: Array, p1: Array, polyhedron: Polyhedron) -> Array:
     h, k = _closest_pair(p0, p1, polyhedron)
     separation, _ = _separating_axis(p0, p1, polyhedron)
     gap = _sub(h, k)
-    return jnp.where(separation > 0, _sqrt(_dot(gap, gap)), separation)
+    return jnp.where(separation > 0, safe_sqrt(_dot(gap, gap)), separation)
 
 
-def escape_terms3d(p0: Array, p1: Array, polyhedron: Polyhedron) -> tuple[Array, Array, Array]:
+def escape_terms(p0: Array, p1: Array, polyhedron: Polyhedron) -> tuple[Array, Array, Array]:
     """What the 3-D Eq. 18 needs: (signed distance (), h (3,), normal (3,)).
 
     As :func:`signed_segment_polyhedron_distance` where separated. Overlapping, h is a common
@@ -553,11 +544,11 @@ def escape_terms3d(p0: Array, p1: Array, polyhedron: Polyhedron) -> tuple[Array,
 __all__ = [
     "Polyhedron",
     "convex_hull_faces",
-    "escape_terms3d",
+    "escape_terms",
     "pad_polyhedra",
     "prepare_polyhedron",
     "segment_polyhedron_distance",
-    "signed_distance3d",
+    "signed_distance",
     "signed_segment_polyhedron_distance",
     "translate_polyhedron",
 ]

@@ -1,15 +1,12 @@
 """Classic null-space methods to compare with the paper's, behind the same signature as
-:func:`jaxposture.posture.posture_velocity`: z = method(arm, theta, vertices, active, ẋ_e, params).
+:func:`jaxposture.planar.posture.posture_velocity`: z = method(arm, theta, vertices, active, ẋ_e, params).
 
 * potential field — gradient projection of a repulsive potential (as with Khatib, ref. 14);
 * Maciejewski–Klein — an escape velocity for the closest point, resolved in the null space by
-  task priority (ref. 21);
-* velocity damper — a small QP per step bounding each link's approach speed to each obstacle
-  (Faverjon & Tournassoud 1987; NEO, Haviland & Corke 2021), in :mod:`jaxposture.damper`; it
-  reads d_s (influence distance) and Δω (gain ξ = Δω · d_s) as well.
+  task priority (ref. 21).
 
-Both read d_s (where the repulsion starts) and Δω (its strength, in rad per step) from the same
-:class:`~jaxposture.params.ControllerParams`, so sweeps, batching and tuning treat them alike.
+The velocity damper, a QP per step, is :mod:`jaxposture.planar.damper`. Both here read d_s (where the repulsion starts) and Δω (its strength, in rad per step) from the same
+:class:`~jaxposture.core.params.ControllerParams`, so sweeps, batching and tuning treat them alike.
 """
 
 from __future__ import annotations
@@ -17,9 +14,10 @@ from __future__ import annotations
 import jax
 import jax.numpy as jnp
 
+from ..core.linalg import escape_in_null_space
+from ..core.params import ControllerParams
 from .geometry import escape_terms, signed_distance
 from .kinematics import PlanarArm, jacobian, joint_positions
-from .params import ControllerParams
 
 
 def _link_distances(arm: PlanarArm, theta: jax.Array, vertices: jax.Array, active: jax.Array) -> jax.Array:
@@ -67,20 +65,3 @@ def maciejewski_klein_velocity(arm, theta, vertices, active, end_effector_motion
     moves = jnp.arange(n) <= link  # joints beyond the link do not move the point
     J_o = jnp.where(moves[None, :], jnp.stack([-lever[:, 1], lever[:, 0]]), 0.0)  # (2, n)
     return escape_in_null_space(jacobian(arm, theta), J_o, closest, normal, end_effector_motion, params)
-
-
-def escape_in_null_space(J: jax.Array, J_o: jax.Array, closest: jax.Array, normal: jax.Array,
-                         end_effector_motion: jax.Array, params: ControllerParams) -> jax.Array:
-    """Maciejewski–Klein's z: (m,) from the end-effector Jacobian J: (w, m), the closest point's
-    Jacobian J_o: (w, m), its clearance () and unit escape direction (w,); zero beyond d_s."""
-    from .control import pseudoinverse
-
-    m = J.shape[1]
-    J_pinv = pseudoinverse(J, params.damping, params.singular_threshold)
-    null = jnp.eye(m, dtype=J.dtype) - J_pinv @ J
-    ratio = jnp.clip(closest / params.safe_distance, 0.0, 1.0)
-    speed = params.rotation_step * params.safe_distance * (1.0 - ratio) ** 2
-    escape = speed * normal
-    A = J_o @ null
-    z = pseudoinverse(A, params.damping, params.singular_threshold) @ (escape - J_o @ (J_pinv @ end_effector_motion))
-    return jnp.where(closest < params.safe_distance, z, 0.0)

@@ -1,8 +1,9 @@
-"""Spatial obstacles as a pytree: convex polyhedra, each moving at a constant velocity.
+"""Spatial obstacles as a pytree (convex polyhedra, each moving at a constant velocity), and
+the arm's clearance from them.
 
-The 3-D counterpart of :class:`jaxposture.scene.Obstacles`. A spatial episode is a
-:class:`~jaxposture.scene.Scene` whose ``arm`` is a :class:`~jaxposture.spatial.SpatialArm`, whose
-``obstacles`` are :class:`SpatialObstacles`, whose targets are (T+1, 3) and whose theta0 is (n, 2).
+The 3-D counterpart of :mod:`jaxposture.planar.obstacles`. A spatial episode is a
+:class:`~jaxposture.scene.Scene` whose ``arm`` is a SpatialArm, whose ``obstacles`` are
+:class:`SpatialObstacles`, whose targets are (T+1, 3) and whose theta0 is (n, 2).
 """
 
 from __future__ import annotations
@@ -11,8 +12,11 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from ._pytree import pytree_dataclass
-from .geometry3d import Polyhedron, pad_polyhedra, prepare_polyhedron, translate_polyhedron
+from typing import Callable
+
+from ..core.pytree import pytree_dataclass
+from .geometry import Polyhedron, pad_polyhedra, prepare_polyhedron, signed_distance, translate_polyhedron
+from .kinematics import SpatialArm, joint_positions
 
 
 @pytree_dataclass
@@ -20,7 +24,7 @@ class SpatialObstacles:
     """Convex polyhedra, padded to a fixed count and size, each translating at a constant velocity.
 
     Attributes:
-      polyhedra: a :class:`~jaxposture.geometry3d.Polyhedron` at time 0 whose leaves carry a
+      polyhedra: a :class:`~jaxposture.spatial.geometry.Polyhedron` at time 0 whose leaves carry a
         leading axis P: vertices (P, V, 3), edges (P, E, 2, 3), face_points (P, F, 3),
         normals (P, F, 3), edge_directions (P, D, 3) (padded by repeating the last entry, see
         ``pad_polyhedra``).
@@ -77,3 +81,20 @@ def hull_sizes(hulls) -> tuple[int, int, int, int]:
     """(vertices, edges, faces, edge directions): the largest counts over prepared hulls."""
     counts = [(len(h.vertices), len(h.edges), len(h.normals), len(h.edge_directions)) for h in hulls]
     return tuple(max(c) for c in zip(*counts)) if counts else (0, 0, 0, 0)
+
+
+def clearance(arm: SpatialArm, theta: jax.Array, polyhedra, active: jax.Array, distance: Callable | None = None
+              ) -> jax.Array:
+    """() smallest signed distance between any link (a capsule of arm.radius) and any obstacle.
+
+    Args: theta (n, 2) [rad]; polyhedra a Polyhedron with (P, ...) leaves, or any pytree of (P, ...)
+    leaves that ``distance(p0, p1, obstacle) -> (d, ...)`` measures (None: the exact signed
+    segment–polyhedron distance, :func:`jaxposture.spatial.geometry.signed_distance`); active (P,) bool.
+    """
+    H = joint_positions(arm, theta)
+    if distance is None:
+        pair = jax.vmap(signed_distance, in_axes=(None, None, 0))  # one link, every obstacle
+    else:
+        pair = jax.vmap(lambda p0, p1, o: distance(p0, p1, o)[0], in_axes=(None, None, 0))
+    d = jax.vmap(lambda p0, p1: pair(p0, p1, polyhedra))(H[:-1], H[1:])  # (n, P)
+    return jnp.min(jnp.where(active[None, :], d, jnp.inf)) - arm.radius

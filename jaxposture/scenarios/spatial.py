@@ -1,9 +1,7 @@
 """3-D scenario files (``[arm] dimension = 3``) → validated NumPy data → pytrees.
 
-The spatial counterpart of the planar loading in :mod:`jaxposture.config`, which calls
-:func:`parse_spatial` and :func:`build_scene` when a file says ``dimension = 3``, so
-``config.load`` and ``config.build_scene`` serve both. The file has the planar keys, with
-3-D values:
+The spatial counterpart of :mod:`.planar`; :mod:`jaxposture.scenarios` picks one by the file's
+``dimension``. The file has the planar keys, with 3-D values:
 
 * ``[arm] initial_angles_deg = [[θ_11, θ_12], …]``: per joint R_z(θ_i1) R_y(θ_i2) (Eq. 16),
   degrees; ``base = [x, y, z]`` (default the origin); optional
@@ -12,8 +10,8 @@ The spatial counterpart of the planar loading in :mod:`jaxposture.config`, which
 * ``[[obstacles]] vertices = [[x, y, z], …]``: at least 4 points, not coplanar, whose convex
   hull is the obstacle (prepared here, once); ``velocity = [vx, vy, vz]`` (default 0).
 
-``controller.method`` is one of :data:`jaxposture.posture3d.METHODS`. Every refusal is a
-:class:`~jaxposture.config.ConfigError` of one line naming the key, raised before anything is traced.
+``controller.method`` is any registered method with a spatial z function. Every refusal is a
+:class:`~jaxposture.scenarios.schema.ConfigError` of one line naming the key, raised before anything is traced.
 """
 
 from __future__ import annotations
@@ -24,13 +22,14 @@ from typing import ClassVar
 import jax.numpy as jnp
 import numpy as np
 
-from . import config
-from .config import ConfigError, _array, _number, _positive
-from .geometry3d import Polyhedron, prepare_polyhedron
-from .posture3d import METHODS
-from .scene import Scene
-from .scene3d import spatial_obstacles
-from .spatial import SpatialArm
+from ..scene import Scene
+from ..spatial.geometry import Polyhedron, prepare_polyhedron
+from ..spatial.kinematics import SpatialArm
+from ..spatial.obstacles import spatial_obstacles
+from .schema import (
+    SCHEMA, ConfigError, Scenario, array, check_controller, check_dt, check_keys, check_lengths, check_reach,
+    check_start, check_title, check_waypoints, default_dtype, number, obstacle_entries, positive,
+)
 
 ORIGIN = [0.0, 0.0, 0.0]
 
@@ -41,23 +40,22 @@ class SpatialObstacle:
 
     vertices: np.ndarray  # (V, 3) the hull's corners (points inside it dropped)
     velocity: np.ndarray  # (3,)
-    hull: Polyhedron  # prepared by geometry3d.prepare_polyhedron
+    hull: Polyhedron  # prepared by spatial.geometry.prepare_polyhedron
 
 
 @dataclasses.dataclass(frozen=True)
-class SpatialScenario(config.Scenario):
-    """A validated 3-D scenario, in NumPy (float64); the fields of :class:`config.Scenario` with
+class SpatialScenario(Scenario):
+    """A validated 3-D scenario, in NumPy (float64); the fields of :class:`~.schema.Scenario` with
 
     base (3,), initial_angles (n, 2) [rad], waypoints (W, 3), obstacles a tuple of
     :class:`SpatialObstacle`, joint_limits (n, 2, 2) [rad] or None; targets() is (steps+1, 3).
     """
 
     dimension: ClassVar[int] = 3
-    methods: ClassVar[dict] = METHODS
 
 
 def rotation(angle1: float, angle2: float) -> np.ndarray:
-    """(3, 3) R_z(θ_1) R_y(θ_2) of Eq. (16), in NumPy (the loader's own, not spatial's)."""
+    """(3, 3) R_z(θ_1) R_y(θ_2) of Eq. (16), in NumPy (host-side, before anything is traced)."""
     c1, s1, c2, s2 = np.cos(angle1), np.sin(angle1), np.cos(angle2), np.sin(angle2)
     rz = np.array([[c1, -s1, 0.0], [s1, c1, 0.0], [0.0, 0.0, 1.0]])
     ry = np.array([[c2, 0.0, s2], [0.0, 1.0, 0.0], [-s2, 0.0, c2]])
@@ -86,7 +84,7 @@ def _joint_limits(arm: dict, angles: np.ndarray) -> np.ndarray | None:
     if arm.get("joint_limits_deg") is None:
         return None
     n = angles.shape[0]
-    limits = np.radians(_array(arm["joint_limits_deg"], "arm.joint_limits_deg", (n, 2, 2)))
+    limits = np.radians(array(arm["joint_limits_deg"], "arm.joint_limits_deg", (n, 2, 2)))
     for i in range(n):
         for g in range(2):
             low, high = limits[i, g]
@@ -103,36 +101,36 @@ def _joint_limits(arm: dict, angles: np.ndarray) -> np.ndarray | None:
     return limits
 
 
-def parse_spatial(data: dict, name: str = "") -> SpatialScenario:
-    """Validate a 3-D scenario dict (its tables already checked by ``config.parse``)."""
+def parse(data: dict, name: str = "") -> SpatialScenario:
+    """Validate a 3-D scenario dict (its tables already checked by :func:`jaxposture.scenarios.parse`)."""
     arm = data["arm"]
-    config._check_keys(arm, config.SCHEMA["arm"], "arm.")
-    lengths = config._lengths(arm, "spatial")
+    check_keys(arm, SCHEMA["arm"], "arm.")
+    lengths = check_lengths(arm, "spatial")
     n = lengths.size
-    base = _array(arm.get("base", ORIGIN), "arm.base", (3,))
-    angles = np.radians(_array(arm["initial_angles_deg"], "arm.initial_angles_deg", (n, 2)))
-    radius = _positive(_number(arm.get("link_radius", 0.0), "arm.link_radius"), "arm.link_radius", True)
+    base = array(arm.get("base", ORIGIN), "arm.base", (3,))
+    angles = np.radians(array(arm["initial_angles_deg"], "arm.initial_angles_deg", (n, 2)))
+    radius = positive(number(arm.get("link_radius", 0.0), "arm.link_radius"), "arm.link_radius", True)
     limits = _joint_limits(arm, angles)
 
-    controller = config._check_controller(dict(data.get("controller", {})), METHODS)
-    waypoints, steps = config._waypoints(data["path"], "[x, y, z]")
-    dt = config._dt(data)
+    controller = check_controller(dict(data.get("controller", {})), 3)
+    waypoints, steps = check_waypoints(data["path"], "[x, y, z]")
+    dt = check_dt(data)
     obstacles = []
-    for key, entry in config._obstacle_entries(data):
-        points = _array(entry["vertices"], f"{key}.vertices", (None, 3))
+    for key, entry in obstacle_entries(data):
+        points = array(entry["vertices"], f"{key}.vertices", (None, 3))
         try:
             hull = prepare_polyhedron(points)
         except ValueError as error:
             raise ConfigError(f"{key}.vertices: {error}") from None
-        velocity = _array(entry.get("velocity", ORIGIN), f"{key}.velocity", (3,))
+        velocity = array(entry.get("velocity", ORIGIN), f"{key}.velocity", (3,))
         if _inside(base, hull):
             raise ConfigError(f"{key}.vertices: the arm's base {base.tolist()} is inside this obstacle")
         obstacles.append(SpatialObstacle(np.asarray(hull.vertices), velocity, hull))
 
     reach = float(np.sum(lengths))
-    config._check_reach(waypoints, base, reach)
-    config._check_start(waypoints, joint_positions(lengths, base, angles)[-1], reach)
-    title = config._title(data, name)
+    check_reach(waypoints, base, reach)
+    check_start(waypoints, joint_positions(lengths, base, angles)[-1], reach)
+    title = check_title(data, name)
     return SpatialScenario(
         title, lengths, base, angles, radius, controller, waypoints, steps, dt, tuple(obstacles), limits,
         controller_given=frozenset(data.get("controller", {})),
@@ -140,12 +138,13 @@ def parse_spatial(data: dict, name: str = "") -> SpatialScenario:
 
 
 def build_scene(
-    scenario: SpatialScenario, dtype=jnp.float32, num_vertices: int | None = None, num_polygons: int | None = None,
+    scenario: SpatialScenario, dtype=None, num_vertices: int | None = None, num_polygons: int | None = None,
     sizes: tuple[int, int, int, int] | None = None,
 ) -> Scene:
     """The scenario as a :class:`Scene` of a SpatialArm and SpatialObstacles, obstacles padded
     to at least ``num_vertices`` vertices and ``num_polygons`` slots (extra slots inactive), and
-    to ``sizes`` (see :func:`jaxposture.scene3d.spatial_obstacles`) when given."""
+    to ``sizes`` (see :func:`jaxposture.spatial.obstacles.spatial_obstacles`) when given."""
+    dtype = dtype or default_dtype()
     arm = SpatialArm(
         lengths=jnp.asarray(scenario.lengths, dtype),
         base=jnp.asarray(scenario.base, dtype),

@@ -3,11 +3,12 @@
 from __future__ import annotations
 
 import math
+from typing import Any
 
 import jax
 import jax.numpy as jnp
 
-from ._pytree import pytree_dataclass
+from .pytree import pytree_dataclass, replace
 
 
 @pytree_dataclass
@@ -22,6 +23,8 @@ class ControllerParams:
       damping: () largest damping λ of the damped least-squares J⁺ near singularities [length].
       singular_threshold: () smallest singular value of J below which damping turns on [length].
       max_joint_step: () bound on |Δθ_i| per control step [rad].
+      settings: the method's own settings (a pytree dataclass of numbers, or None), see
+        :class:`jaxposture.methods.Method`.
     """
 
     safe_distance: jax.Array
@@ -31,9 +34,10 @@ class ControllerParams:
     damping: jax.Array
     singular_threshold: jax.Array
     max_joint_step: jax.Array
+    settings: Any = None
 
 
-# Defaults; see README "How the defaults were chosen" for the measurement behind them.
+# The shared defaults; docs/methods.md has the measurement behind them.
 DEFAULTS = dict(
     safe_distance=0.7,
     rotation_step=math.radians(10.0),
@@ -45,23 +49,20 @@ DEFAULTS = dict(
 )
 
 
-# Each baseline's own defaults where they differ from DEFAULTS, chosen by measurement as the paper
-# method's were (README "How the defaults were chosen"; experiments/choose_baseline_gains.py).
-METHOD_DEFAULTS: dict[str, dict[str, float]] = {
-    "potential-field": dict(safe_distance=0.4, rotation_step=math.radians(1.25)),
-    "maciejewski-klein": dict(safe_distance=1.4, rotation_step=math.radians(10.0)),
-}
+def cast_settings(settings: Any, dtype) -> Any:
+    """``settings`` with every floating-point leaf as a ``dtype`` array (static fields untouched)."""
+    return jax.tree.map(lambda x: jnp.asarray(x, dtype), settings)
 
 
-def defaults_for(method: str) -> dict[str, float]:
-    """DEFAULTS with ``method``'s own defaults applied (same names and units)."""
-    return {**DEFAULTS, **METHOD_DEFAULTS.get(method, {})}
+def controller_params(dtype=jnp.float32, settings: Any = None, **overrides: float) -> ControllerParams:
+    """ControllerParams from :data:`DEFAULTS`, with ``overrides`` (same names) applied.
 
-
-def controller_params(dtype=jnp.float32, **overrides: float) -> ControllerParams:
-    """ControllerParams from the defaults, with ``overrides`` (same names) applied."""
+    ``settings`` (a method's own settings, see :class:`jaxposture.methods.Method`) is cast to
+    ``dtype`` and kept; :func:`jaxposture.methods.default_params` fills it from a method's name.
+    """
     unknown = set(overrides) - set(DEFAULTS)
     if unknown:
         raise TypeError(f"unknown controller parameter(s): {sorted(unknown)}")
     values = {**DEFAULTS, **overrides}
-    return ControllerParams(**{k: jnp.asarray(v, dtype) for k, v in values.items()})
+    params = ControllerParams(**{k: jnp.asarray(v, dtype) for k, v in values.items()})
+    return params if settings is None else replace(params, settings=cast_settings(settings, dtype))

@@ -1,4 +1,4 @@
-"""Velocity-damper baseline: a small quadratic program over the joint step, solved every step.
+"""The velocity damper's quadratic program over the joint step, for any arm (planar or spatial).
 
 Faverjon & Tournassoud (1987) bound the speed at which each link may approach each obstacle by a
 "velocity damper" that falls to zero at a stop distance; Haviland & Corke's NEO controller (2021)
@@ -31,24 +31,33 @@ import jax
 import jax.numpy as jnp
 from jax.scipy.linalg import cho_factor, cho_solve
 
-from .geometry import _edge_rows, escape_terms
-from .kinematics import PlanarArm, jacobian, joint_positions
+from .linalg import pseudoinverse
+from .numerics import safe_sqrt
 from .params import ControllerParams
-
-# Defaults, chosen on `compare` over seeds 0…47 (48 scenes per family, held apart from its own
-# seeds): every stop fraction in 0.2…0.5 succeeds on all 144 scenes, 0.1 misses one and 0.05 a
-# third of "crossing", so 0.3 sits mid-plateau; 10, 20 and 40 iterations succeed alike, and 20
-# (with ρ = 1) solves the QPs of those episodes to a step error of 5e-5 rad at the 95th
-# percentile, against 5e-4 for 10, for about a quarter more time per step than 10.
-ITERATIONS = 20  # ADMM iterations per control step
-RHO = 1.0  # ADMM step ρ on the rescaled rows (each row has unit P⁻¹-norm)
-STOP_FRACTION = 0.3  # d_stop = STOP_FRACTION · d_s: where the allowed approach speed reaches 0
-TRACKING_PENALTY = 1.0  # μ_k ‖J_k‖ [rad]: the ℓ1 price of a tracking shortfall (see damper_qp)
-TRACKING_WEIGHT = 1e3  # w = TRACKING_WEIGHT · n / ‖J‖²_F on the quadratic tracking term
+from .pytree import pytree_dataclass, static_field
 
 _RELAXATION = 1.6  # OSQP's over-relaxation α
 _FREE_RHO = 1e-6  # ρ factor on rows with no finite bound (as OSQP's ρ_min): they do not slow it
 _BIG = 1e20  # a bound at least this large is no bound
+
+
+@pytree_dataclass
+class DamperSettings:
+    """The velocity damper's own settings (docs/methods.md has how they were chosen).
+
+    Attributes:
+      stop_fraction: () d_stop = stop_fraction · d_s, where the allowed approach speed reaches 0 [1].
+      rho: () ADMM step ρ on the rescaled rows (each row has unit P⁻¹-norm) [1].
+      tracking_penalty: () μ_k ‖J_k‖, the ℓ1 price of a tracking shortfall [rad].
+      tracking_weight: () w = tracking_weight · k / ‖J‖²_F on the quadratic tracking term [1].
+      iterations: static number of ADMM iterations per control step.
+    """
+
+    stop_fraction: jax.Array = 0.3  # type: ignore[assignment]
+    rho: jax.Array = 1.0  # type: ignore[assignment]
+    tracking_penalty: jax.Array = 1.0  # type: ignore[assignment]
+    tracking_weight: jax.Array = 1e3  # type: ignore[assignment]
+    iterations: int = static_field(default=20)
 
 
 def solve_qp(
@@ -60,8 +69,8 @@ def solve_qp(
     box_lower: jax.Array,
     box_upper: jax.Array,
     penalty: jax.Array | None = None,
-    iterations: int = ITERATIONS,
-    rho: float = RHO,
+    iterations: int = 20,
+    rho: jax.Array | float = 1.0,
 ) -> jax.Array:
     """x: (n,) ≈ argmin ½xᵀPx + qᵀx + Σ_i penalty_i dist(a_iᵀx, [lower_i, upper_i]) in the box.
 
@@ -135,43 +144,13 @@ def solve_qp(
     return x
 
 
-def damper_rows(arm: PlanarArm, theta: jax.Array, vertices: jax.Array, active: jax.Array, params: ControllerParams,
-                stop_fraction: float = STOP_FRACTION) -> tuple[jax.Array, jax.Array]:
-    """The velocity dampers as rows: (A: (n·P, n), upper: (n·P,)), with A Δθ ≤ upper.
-
-    Row i·P + p is -n̂ᵀ J_p for the point h of link i closest to polygon p (J_p: (2, n), only
-    joints 1 … i move it; n̂ the unit direction in which the link gets away), so A Δθ is the
-    first-order approach of the link toward the polygon in one step. Its bound is
-    ξ_i (d - d_stop) / (d_s - d_stop) with d the clearance (signed distance minus link radius),
-    d_stop = stop_fraction · d_s and ξ_i = Δω_i · d_s [length/step]: the largest approach at
-    d = d_s is the speed of a point d_s from a joint turned by the escape step Δω. Below d_stop
-    the bound is negative (the link must back away). Pairs at d ≥ d_s, or with an inactive
-    polygon, have a zero row and bound +inf.
-    """
-    n = theta.shape[0]
-    H = joint_positions(arm, theta)
-    per_polygon = jax.vmap(escape_terms, in_axes=(None, None, 0, 1))
-    edges = _edge_rows(vertices)  # once for all polygons, invariant in the loop (posture.escape_angles)
-    # A loop over the links rather than a vmap: its outputs are stored once. Under a vmap XLA
-    # fused the distance computation into every later use of the (n, P, n) rows, once per entry,
-    # which made the control step seven times slower on CPU.
-    d, hx, hy, nx, ny = jax.lax.map(lambda ends: per_polygon(*ends, vertices, edges), (H[:-1], H[1:]))  # (n, P)
-    d = d - arm.radius
-    d_s = params.safe_distance
-    near = active[None, :] & (d < d_s)
-    # (i, p, j): n̂ᵀ rot90(h_ip - H_j), the motion along n̂ of h_ip per unit turn of joint j.
-    lever_x = hx[:, :, None] - H[None, None, :-1, 0]
-    lever_y = hy[:, :, None] - H[None, None, :-1, 1]
-    along_normal = lever_x * ny[:, :, None] - lever_y * nx[:, :, None]
-    moves = jnp.arange(n)[None, :] <= jnp.arange(n)[:, None]  # (link i, joint j): j ≤ i
-    rows = -jnp.where(moves[:, None, :] & near[:, :, None], along_normal, 0.0)
-    return rows.reshape(-1, n), damper_bounds(d, near, params, stop_fraction).reshape(-1)
-
-
-def damper_bounds(d: jax.Array, near: jax.Array, params: ControllerParams, stop_fraction: float = STOP_FRACTION
+def damper_bounds(d: jax.Array, near: jax.Array, params: ControllerParams, stop_fraction: jax.Array
                   ) -> jax.Array:
     """(n, P) the dampers' right-hand sides ξ_i (d - d_stop) / (d_s - d_stop) for the (n, P)
-    clearances d of the pairs marked ``near``; +inf for the others (see :func:`damper_rows`)."""
+    clearances d of the pairs marked ``near``; +inf for the others.
+
+    ξ_i = Δω_i · d_s [length/step]: the largest approach at d = d_s is the speed of a point d_s
+    from a joint turned by the escape step Δω; below d_stop the bound is negative (back away)."""
     d_s = params.safe_distance
     stop = stop_fraction * d_s
     xi = jnp.broadcast_to(params.rotation_step, (d.shape[0],)) * d_s  # (n,) [length/step]
@@ -180,37 +159,21 @@ def damper_bounds(d: jax.Array, near: jax.Array, params: ControllerParams, stop_
     return jnp.where(near, bound, jnp.inf)
 
 
-def damper_qp(arm: PlanarArm, theta: jax.Array, vertices: jax.Array, active: jax.Array,
-              end_effector_motion: jax.Array, params: ControllerParams, stop_fraction: float = STOP_FRACTION,
-              tracking_penalty: float = TRACKING_PENALTY, tracking_weight: float = TRACKING_WEIGHT
-              ) -> tuple[jax.Array, ...]:
-    """The step's QP as :func:`solve_qp` arguments: (P, q, A, lower, upper, box_lower, box_upper, penalty).
-
-    The :func:`damper_rows` of the planar arm put together by :func:`assemble_qp`.
-    """
-    A_damp, upper_damp = damper_rows(arm, theta, vertices, active, params, stop_fraction)
-    return assemble_qp(A_damp, upper_damp, jacobian(arm, theta), theta, arm.joint_limits, end_effector_motion,
-                       params, tracking_penalty, tracking_weight)
-
-
 def assemble_qp(A_damp: jax.Array, upper_damp: jax.Array, J: jax.Array, theta: jax.Array,
                 joint_limits: jax.Array | None, end_effector_motion: jax.Array, params: ControllerParams,
-                tracking_penalty: float = TRACKING_PENALTY, tracking_weight: float = TRACKING_WEIGHT
-                ) -> tuple[jax.Array, ...]:
+                settings: DamperSettings) -> tuple[jax.Array, ...]:
     """The QP of one step from its damper rows (A_damp: (R, m), upper_damp: (R,)) and the
     end-effector Jacobian J: (w, m), for m joint coordinates theta (m,) with joint_limits (m, 2)
     or None (planar m = n; spatial m = 2n, theta and limits flattened).
 
     P = I + w JᵀJ, q = -J⁺ẋ_e - w Jᵀẋ_e (the module docstring's cost, constant dropped), with
-    w = tracking_weight · m / ‖J‖²_F, so that w JᵀJ is about tracking_weight times I whatever
+    w = settings.tracking_weight · m / ‖J‖²_F, so that w JᵀJ is about tracking_weight times I whatever
     the arm's size. A: (R + w, m), the damper rows (hard, lower = -inf) then the rows of J with
-    lower = upper = ẋ_e and penalty μ_k = tracking_penalty / ‖J_k‖: a shortfall δ along axis k
-    costs tracking_penalty [rad] times δ / ‖J_k‖, about the joint motion that would make it up.
+    lower = upper = ẋ_e and penalty μ_k = settings.tracking_penalty / ‖J_k‖: a shortfall δ along axis k
+    costs settings.tracking_penalty [rad] times δ / ‖J_k‖, about the joint motion that would make it up.
     The box is |Δθ_i| ≤ max_joint_step, narrowed to the joint limits when the arm has them
     (keeping Δθ = 0 inside).
     """
-    from .control import pseudoinverse
-
     m = theta.shape[0]
     low = jnp.full((m,), -params.max_joint_step, theta.dtype)
     high = jnp.full((m,), params.max_joint_step, theta.dtype)
@@ -220,65 +183,25 @@ def assemble_qp(A_damp: jax.Array, upper_damp: jax.Array, J: jax.Array, theta: j
     reference = pseudoinverse(J, params.damping, params.singular_threshold) @ end_effector_motion
     row_sq = jnp.sum(J**2, axis=1)
     nonzero = row_sq > 0
-    row_norm = jnp.where(nonzero, jnp.sqrt(jnp.where(nonzero, row_sq, 1.0)), 1.0)  # double where
+    row_norm = jnp.where(nonzero, safe_sqrt(row_sq), 1.0)
     size = jnp.sum(row_sq)
-    w = tracking_weight * m / jnp.where(size > 0, size, 1.0)
+    w = settings.tracking_weight * m / jnp.where(size > 0, size, 1.0)
     no_bound = jnp.full(upper_damp.shape, jnp.inf, theta.dtype)
     A = jnp.concatenate([A_damp, J])
     lower = jnp.concatenate([-no_bound, end_effector_motion])
     upper = jnp.concatenate([upper_damp, end_effector_motion])
-    penalty = jnp.concatenate([no_bound, tracking_penalty / row_norm])
+    penalty = jnp.concatenate([no_bound, settings.tracking_penalty / row_norm])
     P = jnp.eye(m, dtype=theta.dtype) + w * J.T @ J
     q = -reference - w * J.T @ end_effector_motion
     return P, q, A, lower, upper, low, high, penalty
 
 
-def velocity_damper_step(arm: PlanarArm, theta: jax.Array, vertices: jax.Array, active: jax.Array,
-                         end_effector_motion: jax.Array, params: ControllerParams, *,
-                         iterations: int = ITERATIONS, rho: float = RHO, stop_fraction: float = STOP_FRACTION,
-                         tracking_penalty: float = TRACKING_PENALTY, tracking_weight: float = TRACKING_WEIGHT
-                         ) -> jax.Array:
-    """Δθ_qp: (n,) the QP's joint step [rad]: :func:`damper_qp` solved by :func:`solve_qp`,
+def solve_damper_qp(A_damp: jax.Array, upper_damp: jax.Array, J: jax.Array, theta: jax.Array,
+                    joint_limits: jax.Array | None, end_effector_motion: jax.Array, params: ControllerParams,
+                    settings: DamperSettings) -> jax.Array:
+    """Δθ_qp: (k,) the step's joint step [rad]: :func:`assemble_qp` solved by :func:`solve_qp`,
     then clipped to the box (which the fixed-iteration solution meets only to tolerance)."""
-    P, q, A, lower, upper, low, high, penalty = damper_qp(
-        arm, theta, vertices, active, end_effector_motion, params, stop_fraction, tracking_penalty, tracking_weight)
-    step = solve_qp(P, q, A, lower, upper, low, high, penalty, iterations=iterations, rho=rho)
+    P, q, A, lower, upper, low, high, penalty = assemble_qp(
+        A_damp, upper_damp, J, theta, joint_limits, end_effector_motion, params, settings)
+    step = solve_qp(P, q, A, lower, upper, low, high, penalty, iterations=settings.iterations, rho=settings.rho)
     return jnp.clip(step, low, high)
-
-
-def null_space_velocity(arm: PlanarArm, theta: jax.Array, step: jax.Array, end_effector_motion: jax.Array,
-                        params: ControllerParams) -> jax.Array:
-    """z: (n,) = (I - J⁺J)(Δθ - J⁺ẋ_e) / k_z [rad/step], the z for which Eq. 3 gives back Δθ.
-
-    :func:`~jaxposture.control.resolve_rates` forms J⁺ẋ_e + s k_z (I - J⁺J) z, which with this z
-    is J⁺ẋ_e + s (I - J⁺J)(Δθ - J⁺ẋ_e); that is Δθ exactly when it keeps the end-effector
-    motion (J Δθ = ẋ_e, J⁺ undamped), s = 1 (Δθ inside the box, and J⁺ẋ_e within it too) and
-    k_z ≠ 0. The signature cannot hold a step that gives up tracking: the part of Δθ off the
-    end-effector motion is dropped (tracking comes first, as for every method here).
-    """
-    return null_space_part(jacobian(arm, theta), step, end_effector_motion, params)
-
-
-def null_space_part(J: jax.Array, step: jax.Array, end_effector_motion: jax.Array, params: ControllerParams
-                    ) -> jax.Array:
-    """z: (m,) of :func:`null_space_velocity` from any Jacobian J: (w, m) and step (m,)."""
-    from .control import pseudoinverse
-
-    J_pinv = pseudoinverse(J, params.damping, params.singular_threshold)
-    v = step - J_pinv @ end_effector_motion
-    null = v - J_pinv @ (J @ v)
-    gain = params.null_space_gain
-    nonzero = gain != 0
-    return jnp.where(nonzero, null / jnp.where(nonzero, gain, 1.0), 0.0)  # double where
-
-
-def velocity_damper_velocity(arm, theta, vertices, active, end_effector_motion, params: ControllerParams, **options):
-    """z: (n,) the null-space velocity that makes Eq. 3 take the velocity-damper QP's step [rad/step].
-
-    The QP's step Δθ_qp (:func:`velocity_damper_step`, given ``options``: iterations, rho,
-    stop_fraction, tracking_penalty, tracking_weight; the module's constants by default) through
-    :func:`null_space_velocity`: Eq. 3 reproduces it whenever the QP tracks (the ℓ1 slack unused)
-    and its step is within the box; a step that gives up tracking cannot be represented.
-    """
-    step = velocity_damper_step(arm, theta, vertices, active, end_effector_motion, params, **options)
-    return null_space_velocity(arm, theta, step, end_effector_motion, params)

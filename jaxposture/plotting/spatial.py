@@ -2,7 +2,7 @@
 
 The spatial counterpart of :mod:`jaxposture.plotting`, on the same terms: plain NumPy arrays in,
 one file written at ``path``, ``matplotlib.figure.Figure`` with an Agg canvas, never ``pyplot``.
-The clearance and tracking plot is the planar :func:`jaxposture.plotting.plot_metrics`.
+The clearance and tracking plot is the planar :func:`jaxposture.plotting.charts.plot_metrics`.
 
 Shapes (T control steps, n links, P polyhedron slots, V vertices per slot):
 
@@ -28,9 +28,10 @@ from matplotlib.patches import Patch
 from mpl_toolkits.mplot3d.art3d import Poly3DCollection
 from PIL import Image
 
-from .plotting import DPI, GIF_DPI, LENGTH, MOVING_COLOUR, STATIC_EDGE, STATIC_FACE, TIME_CMAP, PathLike
-from .plotting import _evenly_spaced, _fmt, _save
-from .geometry3d import convex_hull_faces
+from ..spatial.geometry import convex_hull_faces
+from .common import (
+    DPI, GIF_DPI, LENGTH, MOVING_COLOUR, STATIC_EDGE, STATIC_FACE, TIME_CMAP, PathLike, evenly_spaced, fmt, save,
+)
 
 __all__ = ["plot_snapshots", "animate", "hull_faces"]
 
@@ -131,7 +132,7 @@ def plot_snapshots(path: PathLike, joints, obstacles, active, target, *, moments
                    dpi: float = DPI) -> None:
     """The arm at evenly spaced steps among the polyhedra, from two viewpoints side by side.
 
-    As the planar :func:`jaxposture.plotting.plot_snapshots`: the arm at each shown step is
+    As the planar :func:`jaxposture.plotting.planar.plot_snapshots`: the arm at each shown step is
     coloured by that step (colorbar), static obstacles are drawn once in grey, each moving one at
     every shown step in that step's colour, the desired path is a thin dashed line.
 
@@ -145,7 +146,7 @@ def plot_snapshots(path: PathLike, joints, obstacles, active, target, *, moments
       dpi: output resolution.
     """
     joints, obstacles, active, target = _episode_arrays(joints, obstacles, active, target)
-    steps = _evenly_spaced(joints.shape[0], moments)
+    steps = evenly_spaced(joints.shape[0], moments)
     moving = _moving(obstacles, active)
     last = joints.shape[0] - 1
     scale = 1.0 if dt is None else float(dt)
@@ -177,10 +178,10 @@ def plot_snapshots(path: PathLike, joints, obstacles, active, target, *, moments
     bar = fig.colorbar(ScalarMappable(norm=norm, cmap=TIME_CMAP), cax=bar_axes)
     bar.set_label("step" if dt is None else "time [s]")
     if len(steps) <= 12:
-        bar.set_ticks(steps * scale, labels=[_fmt(k * scale) for k in steps])
+        bar.set_ticks(steps * scale, labels=[fmt(k * scale) for k in steps])
     _legend(fig, (active & ~moving).any(), moving.any(), snapshot=True,
             colour_means="step" if dt is None else "time")
-    _save(fig, path, dpi)
+    save(fig, path, dpi)
 
 
 def animate(path: PathLike, joints, obstacles, active, target, *, max_frames: int = 60,
@@ -204,7 +205,7 @@ def animate(path: PathLike, joints, obstacles, active, target, *, max_frames: in
     joints, obstacles, active, target = _episode_arrays(joints, obstacles, active, target)
     if fps <= 0:
         raise ValueError(f"fps must be positive, got {fps}")
-    frames = _evenly_spaced(joints.shape[0], max_frames)
+    frames = evenly_spaced(joints.shape[0], max_frames)
     moving = _moving(obstacles, active)
     last = joints.shape[0] - 1
     faces = {int(p): hull_faces(obstacles[0, p]) for p in np.flatnonzero(active)}

@@ -17,6 +17,8 @@ from typing import NamedTuple
 import jax
 import jax.numpy as jnp
 
+from ..core.numerics import safe_divide, safe_inverse, safe_norm, safe_sqrt
+
 Array = jax.Array
 
 
@@ -35,26 +37,12 @@ def _cross(a: Array, b: Array) -> Array:
     return a[..., 0] * b[..., 1] - a[..., 1] * b[..., 0]
 
 
-def _safe_norm(v: Array) -> Array:
-    """Euclidean norm over the last axis, with gradient 0 (not NaN) at v = 0."""
-    squared = jnp.sum(v * v, axis=-1)
-    positive = squared > 0
-    # Double where: sqrt has an infinite derivative at 0, so sqrt never sees 0, and the outer
-    # where picks the exact 0; the unselected branch then contributes a zero cotangent.
-    return jnp.where(positive, jnp.sqrt(jnp.where(positive, squared, 1.0)), 0.0)
-
-
-def _safe_divide(numerator: Array, denominator: Array) -> Array:
-    """numerator / denominator, and 0 where denominator == 0 (finite gradient there)."""
-    nonzero = denominator != 0
-    # Double where: the division never sees a zero denominator, so no inf/NaN reaches the VJP.
-    return jnp.where(nonzero, numerator / jnp.where(nonzero, denominator, 1.0), 0.0)
 
 
 def _project_onto_segment(point: Array, a: Array, b: Array) -> Array:
     """Clamped parameter in [0, 1] of the point of [a, b] closest to point; 0 if a == b."""
     direction = b - a
-    along = _safe_divide(jnp.dot(point - a, direction), jnp.dot(direction, direction))
+    along = safe_divide(jnp.dot(point - a, direction), jnp.dot(direction, direction))
     return jnp.clip(along, 0.0, 1.0)
 
 
@@ -63,8 +51,8 @@ def _closest_points_and_crossing(p0, p1, q0, q1):
     d1, d2, r = p1 - p0, q1 - q0, q0 - p0
     # Crossing: solve p0 + s d1 = q0 + t d2 by Cramer's rule; only valid off-parallel.
     denominator = _cross(d1, d2)
-    s_cross = _safe_divide(_cross(r, d2), denominator)
-    t_cross = _safe_divide(_cross(r, d1), denominator)
+    s_cross = safe_divide(_cross(r, d2), denominator)
+    t_cross = safe_divide(_cross(r, d1), denominator)
     in_range = (s_cross >= 0) & (s_cross <= 1) & (t_cross >= 0) & (t_cross <= 1)
     crosses = (denominator != 0) & in_range
     # Otherwise an endpoint of one segment is a closest point (planar segments): project each
@@ -128,7 +116,7 @@ def polygon_orientation(vertices: Array) -> Array:
 def _outward_edge_normals(vertices: Array) -> tuple[Array, Array]:
     """(V, 2) outward unit edge normals and (V,) mask of edges with non-zero length."""
     edges = jnp.roll(vertices, -1, axis=0) - vertices
-    length = _safe_norm(edges)
+    length = safe_norm(edges)
     has_length = length > 0
     # (e_y, -e_x) points outward for counter-clockwise winding; flip it for clockwise.
     normals = polygon_orientation(vertices) * jnp.stack([edges[:, 1], -edges[:, 0]], axis=-1)
@@ -159,16 +147,6 @@ def point_in_convex_polygon(point: Array, vertices: Array) -> Array:
     return jnp.all((side >= 0) | padding)
 
 
-def _inv(x):
-    """1/x, and 0 where x == 0 (double where: finite gradient there)."""
-    nonzero = x != 0
-    return jnp.where(nonzero, 1.0 / jnp.where(nonzero, x, 1.0), 0.0)
-
-
-def _sqrt(x):
-    """sqrt(x) for x ≥ 0, with gradient 0 (not inf) at 0 (double where)."""
-    positive = x > 0
-    return jnp.where(positive, jnp.sqrt(jnp.where(positive, x, 1.0)), 0.0)
 
 
 def _vector(x: Array, y: Array) -> Array:
@@ -222,23 +200,23 @@ def _selection(p0: Array, p1: Array, vertices: Array) -> _Selection:
         return jnp.sum((point - start - t[..., None] * direction) ** 2, axis=-1)
 
     candidates = jnp.stack([
-        gap_sq(vertices, p0[None, :], s[None, :], _inv(s_sq)),  # vertex i onto the segment
-        gap_sq(p0[None, :], vertices, e, _inv(e_sq)),  # p0 onto edge i
-        gap_sq(p1[None, :], vertices, e, _inv(e_sq)),  # p1 onto edge i
+        gap_sq(vertices, p0[None, :], s[None, :], safe_inverse(s_sq)),  # vertex i onto the segment
+        gap_sq(p0[None, :], vertices, e, safe_inverse(e_sq)),  # p0 onto edge i
+        gap_sq(p1[None, :], vertices, e, safe_inverse(e_sq)),  # p1 onto edge i
     ], axis=1).reshape(-1)  # index 3 i + kind, as in _contact
     which = jnp.argmin(candidates).astype(jnp.int32)
     best = jnp.min(candidates)
     area = jnp.sum(cross(vertices, jnp.roll(vertices, -1, axis=0)))
     orient = jnp.where(area >= 0, 1.0, -1.0).astype(dtype)
-    normals = orient * jnp.stack([e[:, 1], -e[:, 0]], axis=1) * _inv(_sqrt(e_sq))[:, None]
+    normals = orient * jnp.stack([e[:, 1], -e[:, 0]], axis=1) * safe_inverse(safe_sqrt(e_sq))[:, None]
     ga, gb = dot(p0[None, :] - vertices, normals), dot(p1[None, :] - vertices, normals)
     gaps = jnp.where(e_sq > 0, jnp.minimum(ga, gb), -jnp.inf)
     proj = dot(vertices - p0[None, :], jnp.stack([s[1], -s[0]])[None, :])
     pmin, pmax = jnp.min(proj), jnp.max(proj)
-    segment_gap = jnp.where(s_sq > 0, jnp.maximum(pmin, -pmax) * _inv(_sqrt(s_sq)), -jnp.inf)
+    segment_gap = jnp.where(s_sq > 0, jnp.maximum(pmin, -pmax) * safe_inverse(safe_sqrt(s_sq)), -jnp.inf)
     den = cross(s[None, :], e)
     r = vertices - p0[None, :]
-    s_par, t_par = cross(r, e) * _inv(den), cross(r, s[None, :]) * _inv(den)
+    s_par, t_par = cross(r, e) * safe_inverse(den), cross(r, s[None, :]) * safe_inverse(den)
     hits = (den != 0) & (s_par >= 0) & (s_par <= 1) & (t_par >= 0) & (t_par <= 1)
     V = vertices.shape[0]
     return _Selection(
@@ -275,22 +253,22 @@ def _pair_formula(a: Array, b: Array, vertices: Array, sel: _Selection) -> dict[
     s_sq = dot(s, s)
     q0, q1 = take(sel.edge), take(after(sel.edge))
     e = q1 - q0
-    t_vertex = jnp.clip(dot(q0 - a, s) * _inv(s_sq), 0.0, 1.0)
+    t_vertex = jnp.clip(dot(q0 - a, s) * safe_inverse(s_sq), 0.0, 1.0)
     end = jnp.where(sel.kind == 1, a, b)
-    t_edge = jnp.clip(dot(end - q0, e) * _inv(dot(e, e)), 0.0, 1.0)
+    t_edge = jnp.clip(dot(end - q0, e) * safe_inverse(dot(e, e)), 0.0, 1.0)
     vertex_kind = sel.kind == 0
     h = jnp.where(vertex_kind, a + t_vertex * s, end)
     k = jnp.where(vertex_kind, q0, q0 + t_edge * e)
     gap = h - k
-    distance = _sqrt(dot(gap, gap))
+    distance = safe_sqrt(dot(gap, gap))
     lever = jnp.where(vertex_kind, 1.0 - t_vertex, jnp.where(sel.kind == 1, 1.0, 0.0))
     # The separating axis: the winning edge's outward normal, or the segment's normal.
     r0, r1 = take(sel.axis), take(after(sel.axis))
     u = sel.orient * jnp.stack([r1[1] - r0[1], r0[0] - r1[0]])
-    n_edge = u * _inv(_sqrt(dot(u, u)))
+    n_edge = u * safe_inverse(safe_sqrt(dot(u, u)))
     edge_gap = jnp.minimum(dot(a - r0, n_edge), dot(b - r0, n_edge))
     m = jnp.stack([s[1], -s[0]])
-    s_inv = _inv(_sqrt(s_sq))
+    s_inv = safe_inverse(safe_sqrt(s_sq))
     extreme = take(jnp.where(sel.polygon_left, sel.lowest, sel.highest))
     along = dot(extreme - a, m) * s_inv
     segment_gap = jnp.where(sel.polygon_left, along, -along)
@@ -298,12 +276,12 @@ def _pair_formula(a: Array, b: Array, vertices: Array, sel: _Selection) -> dict[
     escape = jnp.where(sel.use_segment, jnp.where(sel.polygon_left, -1.0, 1.0) * m * s_inv, n_edge)
     # The common point when they meet (as _contact: an end inside, the touching pair, a crossing).
     c0, c1 = take(sel.crossed), take(after(sel.crossed))
-    crossing_s = cross(c0 - a, c1 - c0) * _inv(cross(s, c1 - c0))
+    crossing_s = cross(c0 - a, c1 - c0) * safe_inverse(cross(s, c1 - c0))
     common = jnp.where(sel.inside_a, a, jnp.where(sel.inside_b, b, jnp.where(sel.touching, h, a + crossing_s * s)))
     lever_common = jnp.where(sel.inside_a, 1.0, jnp.where(sel.inside_b, 0.0,
                                                           jnp.where(sel.touching, lever, 1.0 - crossing_s)))
     return dict(distance=distance, h=h, k=k, separation=separation, escape=escape, common=common, lever=lever,
-                moment=cross(s, gap), lever_common=lever_common, length=_sqrt(s_sq), s=s)
+                moment=cross(s, gap), lever_common=lever_common, length=safe_sqrt(s_sq), s=s)
 
 
 def _exact_jvp(primals, tangents, values, outputs):
@@ -335,11 +313,11 @@ def _edge_terms(ex, ey, orient):
     """|e|², 1 / |e|² and the outward unit normal (e_y, -e_x) / |e| (counter-clockwise; flipped
     for clockwise) of edges e (0 for padding edges), elementwise."""
     e_sq = ex * ex + ey * ey
-    e_inv = _inv(_sqrt(e_sq))
-    return e_sq, _inv(e_sq), orient * ey * e_inv, -orient * ex * e_inv
+    e_inv = safe_inverse(safe_sqrt(e_sq))
+    return e_sq, safe_inverse(e_sq), orient * ey * e_inv, -orient * ex * e_inv
 
 
-def _edge_rows(vertices: Array) -> tuple[Array, ...]:
+def edge_rows(vertices: Array) -> tuple[Array, ...]:
     """What the polygons alone give :func:`_contact`, for polygons (P, V, 2): six (V, P) arrays,
     edge-major: edge e_i = v_{i+1} - v_i (x, y), |e_i|², 1 / |e_i|², outward unit normal (x, y).
 
@@ -376,9 +354,9 @@ def _contact(p0: Array, p1: Array, vertices: Array, levers: bool = False, edges=
     duplicate such "expensive" operations, so each one with several users becomes a kernel of
     its own.
 
-    ``edges``: the polygon's :func:`_edge_rows` (six (V,) arrays), when the caller made them.
+    ``edges``: the polygon's :func:`edge_rows` (six (V,) arrays), when the caller made them.
 
-    With ``levers`` (for :func:`_turning_terms`), a seventh output (lever, moment, lever_common):
+    With ``levers`` (for :func:`turning_terms`), a seventh output (lever, moment, lever_common):
     h = p1 - lever s and moment = s × (h - k) for the closest pair, and the lever of ``common``,
     all carried through the candidate loop instead of rebuilding the witnesses.
 
@@ -398,8 +376,8 @@ def _contact(p0: Array, p1: Array, vertices: Array, levers: bool = False, edges=
     ax, ay, bx, by = p0[0], p0[1], p1[0], p1[1]
     sx, sy = bx - ax, by - ay
     s_sq = sx * sx + sy * sy
-    s_inv_sq = _inv(s_sq)
-    if edges is None:  # the polygon alone, per edge (see _edge_rows)
+    s_inv_sq = safe_inverse(s_sq)
+    if edges is None:  # the polygon alone, per edge (see edge_rows)
         orient = _orientation(vx, vy)
         ex = [vx[(i + 1) % V] - vx[i] for i in range(V)]
         ey = [vy[(i + 1) % V] - vy[i] for i in range(V)]
@@ -455,7 +433,7 @@ def _contact(p0: Array, p1: Array, vertices: Array, levers: bool = False, edges=
     best, which, sep, escape_x, escape_y, inside_a, inside_b, pmin, pmax = jax.lax.optimization_barrier(
         (best, which, sep, escape_x, escape_y, inside_a, inside_b, pmin, pmax)
     )
-    s_inv = _inv(_sqrt(s_sq))
+    s_inv = safe_inverse(safe_sqrt(s_sq))
     polygon_left = pmin >= -pmax  # the polygon lies mostly on the +n_s side, n_s = (sy, -sx)/|s|
     seg_gap = jnp.where(s_sq > 0, jnp.maximum(pmin, -pmax) * s_inv, -jnp.inf)
     use_segment = seg_gap > sep
@@ -491,7 +469,7 @@ def _contact(p0: Array, p1: Array, vertices: Array, levers: bool = False, edges=
     for n in range(V):
         den = cross_se[n]
         rx, ry = vx[n] - ax, vy[n] - ay
-        inv_den = _inv(den)
+        inv_den = safe_inverse(den)
         s_par, t_par = (rx * ey[n] - ry * ex[n]) * inv_den, (rx * sy - ry * sx) * inv_den
         hits = (den != 0) & (s_par >= 0) & (s_par <= 1) & (t_par >= 0) & (t_par <= 1)
         crossing_s = jnp.where(hits, s_par, crossing_s)
@@ -535,7 +513,7 @@ def _unsigned_values(contact):
     meet = sep <= 0
     h = _vector(*[jnp.where(meet, c, x) for c, x in zip(common, h)])
     k = _vector(*[jnp.where(meet, c, x) for c, x in zip(common, k)])
-    return (jnp.where(meet, 0.0, _sqrt(best)), h, k), meet
+    return (jnp.where(meet, 0.0, safe_sqrt(best)), h, k), meet
 
 
 @jax.custom_jvp
@@ -597,7 +575,7 @@ def _signed_values(p0, p1, vertices, select=False):
     first = _contact(p0, p1, vertices)
     _, (hx, hy), (kx, ky), sep, (ex, ey), _ = first[:6]
     separated = sep > 0
-    distance = _sqrt((hx - kx) ** 2 + (hy - ky) ** 2)  # from the witnesses: d = ‖h - k‖ exactly
+    distance = safe_sqrt((hx - kx) ** 2 + (hy - ky) ** 2)  # from the witnesses: d = ‖h - k‖ exactly
     # Rounding may leave a touching pair slightly "separated" along an axis; clamp to touching.
     # (where, not minimum: at depth == 0 the gradient is that of depth, not half of it.)
     depth = jnp.where(separated, 0.0, -sep)
@@ -609,7 +587,7 @@ def _signed_values(p0, p1, vertices, select=False):
     # Below rounding noise, h - k has no reliable direction (e.g. a segment lying on an edge);
     # there the separating axis is used, which is also a direction that increases the distance.
     reliable = _reliable(p0, p1, vertices, separated, distance)
-    inv_distance = _inv(jnp.where(reliable, distance, 1.0))
+    inv_distance = safe_inverse(jnp.where(reliable, distance, 1.0))
     normal = _vector(jnp.where(reliable, (hx - kx) * inv_distance, ex), jnp.where(reliable, (hy - ky) * inv_distance, ey))
     h = _vector(jnp.where(separated, hx, cx - depth * ex), jnp.where(separated, hy, cy - depth * ey))
     k = _vector(jnp.where(separated, kx, cx), jnp.where(separated, ky, cy))
@@ -633,7 +611,7 @@ def _signed_jvp(primals, tangents):
         depth = jnp.where(separated, 0.0, -f["separation"])
         shift = depth * f["escape"]
         c = _pair_formula(a + shift, b + shift, v, second)["h"]
-        inv_distance = _inv(jnp.where(reliable, f["distance"], 1.0))
+        inv_distance = safe_inverse(jnp.where(reliable, f["distance"], 1.0))
         normal = jnp.where(reliable, (f["h"] - f["k"]) * inv_distance, f["escape"])
         h = jnp.where(separated, f["h"], c - depth * f["escape"])
         k = jnp.where(separated, f["k"], c)
@@ -658,7 +636,7 @@ def signed_distance(p0: Array, p1: Array, vertices: Array) -> Array:
     equal to autodiff's of this code and much cheaper to compile; so are escape_terms'.
     """
     best, _, _, sep, _, _ = _contact(p0, p1, vertices)
-    return jnp.where(sep > 0, _sqrt(best), sep)
+    return jnp.where(sep > 0, safe_sqrt(best), sep)
 
 
 @signed_distance.defjvp
@@ -672,15 +650,15 @@ def _signed_distance_jvp(primals, tangents):
         f = _pair_formula(a, b, v, selection)
         return jnp.where(separated, f["distance"], f["separation"])
 
-    return _exact_jvp(primals, tangents, jnp.where(separated, _sqrt(best), sep), outputs)
+    return _exact_jvp(primals, tangents, jnp.where(separated, safe_sqrt(best), sep), outputs)
 
 
 def _escape_values(p0, p1, vertices, contact):
     best, (hx, hy), (kx, ky), sep, (ex, ey), (cx, cy) = contact[:6]
     separated = sep > 0
-    distance = _sqrt(best)
+    distance = safe_sqrt(best)
     reliable = _reliable(p0, p1, vertices, separated, distance)
-    inv_distance = _inv(jnp.where(reliable, distance, 1.0))
+    inv_distance = safe_inverse(jnp.where(reliable, distance, 1.0))
     nx = jnp.where(reliable, (hx - kx) * inv_distance, ex)
     ny = jnp.where(reliable, (hy - ky) * inv_distance, ey)
     values = jnp.where(separated, distance, sep), jnp.where(separated, hx, cx), jnp.where(separated, hy, cy), nx, ny
@@ -699,7 +677,7 @@ def escape_terms(p0: Array, p1: Array, vertices: Array, edges=None) -> tuple[Arr
     Scalars rather than (2,) vectors because that is what keeps the control step fast: stacking
     the results makes XLA emit the whole computation once per vector element, unvectorised.
 
-    ``edges``: optionally the polygon's :func:`_edge_rows`, as for :func:`_turning_terms`.
+    ``edges``: optionally the polygon's :func:`edge_rows`, as for :func:`turning_terms`.
     """
     return _escape_values(p0, p1, vertices, _contact(p0, p1, vertices, edges=edges))[0]
 
@@ -713,7 +691,7 @@ def _escape_terms_jvp(primals, tangents):
 
     def outputs(a, b, v):
         f = _pair_formula(a, b, v, selection)
-        inv_distance = _inv(jnp.where(reliable, f["distance"], 1.0))
+        inv_distance = safe_inverse(jnp.where(reliable, f["distance"], 1.0))
         normal = jnp.where(reliable, (f["h"] - f["k"]) * inv_distance, f["escape"])
         h = jnp.where(separated, f["h"], f["common"])
         return jnp.where(separated, f["distance"], f["separation"]), h[0], h[1], normal[0], normal[1]
@@ -725,9 +703,9 @@ def _turning_values(p0, p1, contact):
     best, _, _, sep, (ex, ey), _, (lever, moment, lever_common) = contact[:7]
     sx, sy = p1[0] - p0[0], p1[1] - p0[1]
     separated = sep > 0
-    distance = _sqrt(best)
+    distance = safe_sqrt(best)
     positive = separated & (distance > 0)  # as escape_terms: otherwise the normal is the axis
-    length = _sqrt(sx * sx + sy * sy)
+    length = safe_sqrt(sx * sx + sy * sy)
     sine_num = jnp.where(positive, moment, sx * ey - sy * ex)
     sine_den = jnp.where(positive, distance, 1.0) * length
     lever = jnp.where(separated, lever, lever_common)
@@ -735,7 +713,7 @@ def _turning_values(p0, p1, contact):
 
 
 @jax.custom_jvp
-def _turning_terms(p0: Array, p1: Array, vertices: Array, edges=None) -> tuple[Array, Array, Array, Array]:
+def turning_terms(p0: Array, p1: Array, vertices: Array, edges=None) -> tuple[Array, Array, Array, Array]:
     """What turning the segment about p1 needs (Eq. 18): (d, lever, sine_num, sine_den).
 
     d is :func:`escape_terms`' signed distance; its witness point on the segment is
@@ -746,13 +724,13 @@ def _turning_terms(p0: Array, p1: Array, vertices: Array, edges=None) -> tuple[A
     ``posture.escape_angles``). Separated, ŝ × n̂ = s × (h - k) / (|s| d); otherwise n̂ is the
     escape axis and ŝ × n̂ = s × n̂ / |s|.
 
-    ``edges``: optionally the polygon's :func:`_edge_rows` (six (V,) arrays), made by the caller
+    ``edges``: optionally the polygon's :func:`edge_rows` (six (V,) arrays), made by the caller
     for all its polygons at once. It only saves work: derivatives come from ``vertices``.
     """
     return _turning_values(p0, p1, _contact(p0, p1, vertices, levers=True, edges=edges))[0]
 
 
-@_turning_terms.defjvp
+@turning_terms.defjvp
 def _turning_terms_jvp(primals, tangents):
     held = _held(primals)
     values, separated, positive = _turning_values(held[0], held[1], _contact(*held[:3], levers=True, edges=held[3]))

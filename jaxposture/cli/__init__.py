@@ -1,0 +1,54 @@
+"""The ``jaxposture`` command: run, sweep, bench, compare and tune scenarios of redundant arms."""
+
+from __future__ import annotations
+
+import argparse
+import sys
+
+from ..core import compiling
+from ..scenarios import ConfigError
+from . import bench, compare, run, sweep, tune
+
+DESCRIPTION = """\
+On-line collision avoidance for redundant arms (Chen & Liu's posture generation), in JAX.
+Each command reads a scenario file (TOML; `jaxposture run` without one runs the paper's Fig. 5
+scene) and writes its results into a folder under runs/. `jaxposture COMMAND --help` says more."""
+
+
+def _synchronous_cpu_dispatch() -> None:
+    """Run CPU computations synchronously: an on-line control step then costs ~30 µs instead of
+    ~100 µs of dispatch. JAX reads this only before its CPU client exists, so it is set first."""
+    import jax
+
+    jax.config.update("jax_cpu_enable_async_dispatch", False)
+
+
+def build_parser() -> argparse.ArgumentParser:
+    parser = argparse.ArgumentParser(prog="jaxposture", description=DESCRIPTION,
+                                     formatter_class=argparse.RawDescriptionHelpFormatter)
+    sub = parser.add_subparsers(dest="command", required=True, metavar="COMMAND")
+    for module in (run, sweep, bench, compare, tune):
+        module.add_parser(sub)
+    return parser
+
+
+def main(argv: list[str] | None = None) -> int:
+    args = build_parser().parse_args(argv)
+    _synchronous_cpu_dispatch()
+    try:
+        compiling.use_default_emitters()  # a bad JAXPOSTURE_XLA_EMITTERS is refused before any work
+    except ValueError as error:
+        print(f"jaxposture: error: {error}", file=sys.stderr)
+        return 2
+    try:
+        return args.func(args)
+    except ConfigError as error:
+        print(f"jaxposture: error: {error}", file=sys.stderr)
+        return 2
+    except OSError as error:  # the output folder cannot be written: say so in one line
+        print(f"jaxposture: error: cannot write output: {error}", file=sys.stderr)
+        return 1
+
+
+if __name__ == "__main__":  # pragma: no cover
+    sys.exit(main())

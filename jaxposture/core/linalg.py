@@ -1,0 +1,99 @@
+"""Pseudoinverse control (Eq. 3) for any arm: J⁺, the rate resolution, and the null-space helpers.
+
+Everything here takes the end-effector Jacobian J: (m, k) of k joint coordinates (planar k = n,
+spatial k = 2n, angles flattened), so planar and spatial arms share it. Near singular
+configurations J⁺ is damped (damped least squares), with a damping that is zero away from them.
+"""
+
+from __future__ import annotations
+
+import jax
+import jax.numpy as jnp
+
+from .numerics import safe_divide, safe_sqrt
+from .params import ControllerParams
+
+
+def _smallest_singular_value_sq(JJt: jax.Array) -> jax.Array:
+    """σ_min² of J from the 2 × 2 (or m × m) matrix J Jᵀ."""
+    if JJt.shape == (2, 2):
+        a, b, c = JJt[0, 0], JJt[0, 1], JJt[1, 1]
+        half_gap_sq = ((a - c) / 2) ** 2 + b**2
+        half_gap = safe_sqrt(half_gap_sq)
+        return jnp.maximum((a + c) / 2 - half_gap, 0.0)
+    return jnp.maximum(jnp.linalg.eigvalsh(JJt)[0], 0.0)
+
+
+def pseudoinverse(J: jax.Array, damping: jax.Array, singular_threshold: jax.Array) -> jax.Array:
+    """J⁺: (n, m), Jᵀ (J Jᵀ + λ² I)⁻¹ for J: (m, n) (Eq. 3, damped near singularities).
+
+    λ² = damping² · (1 - (σ_min / singular_threshold)²) when σ_min < singular_threshold and 0
+    otherwise, so away from singularities J⁺ is the paper's exact Jᵀ (J Jᵀ)⁻¹.
+    """
+    m = J.shape[0]
+    JJt = J @ J.T
+    sigma_sq = _smallest_singular_value_sq(JJt)
+    lam_sq = damping**2 * jnp.maximum(1.0 - sigma_sq / singular_threshold**2, 0.0)
+    # At an exact singularity with damping 0, J Jᵀ has no inverse: a λ² of 64 eps · trace (only
+    # there) gives the limit of damped least squares, which is finite (the Moore–Penrose J⁺).
+    scale = 64 * jnp.finfo(J.dtype).eps * jnp.trace(JJt)  # σ_min² this small is rounding noise
+    lam_sq = lam_sq + jnp.where(sigma_sq <= scale, jnp.maximum(scale, jnp.finfo(J.dtype).eps), 0.0)
+    A = JJt + lam_sq * jnp.eye(m, dtype=J.dtype)
+    if m == 2:
+        det = A[0, 0] * A[1, 1] - A[0, 1] * A[1, 0]
+        inv = jnp.stack([jnp.stack([A[1, 1], -A[0, 1]]), jnp.stack([-A[1, 0], A[0, 0]])]) / det
+    else:
+        inv = jnp.linalg.inv(A)
+    return J.T @ inv
+
+
+def resolve_rates(
+    J: jax.Array, end_effector_motion: jax.Array, z: jax.Array, params: ControllerParams
+) -> jax.Array:
+    """Δθ: (n,) joint step J⁺ẋ_e + s · k_z (I - J⁺J) z (Eq. 3), with |Δθ_i| ≤ max_joint_step.
+
+    The paper has s = 1. Here s ∈ [0, 1] is the largest null-space share that keeps every joint
+    within the bound (task priority: tracking first); if tracking alone exceeds it, the tracking
+    part is scaled down as a whole, keeping its direction.
+    """
+    J_pinv = pseudoinverse(J, params.damping, params.singular_threshold)
+    bound = params.max_joint_step
+    track = J_pinv @ end_effector_motion
+    largest = jnp.max(jnp.abs(track))
+    track = track * jnp.minimum(1.0, bound / jnp.where(largest > 0, largest, 1.0))
+    z = params.null_space_gain * z
+    null = z - J_pinv @ (J @ z)
+    # Per joint, |track_i + s null_i| ≤ bound holds for s ≤ (bound - sign(null_i) track_i) / |null_i|.
+    moving = jnp.abs(null) > 0
+    room = (bound - jnp.sign(null) * track) / jnp.where(moving, jnp.abs(null), 1.0)
+    share = jnp.clip(jnp.min(jnp.where(moving, room, 1.0)), 0.0, 1.0)
+    return track + share * null
+
+
+def null_space_part(J: jax.Array, step: jax.Array, end_effector_motion: jax.Array, params: ControllerParams
+                    ) -> jax.Array:
+    """z: (k,) = (I - J⁺J)(Δθ - J⁺ẋ_e) / k_z [rad/step], the z for which Eq. 3 gives back Δθ.
+
+    :func:`resolve_rates` forms J⁺ẋ_e + s k_z (I - J⁺J) z, which with this z is Δθ exactly when
+    the step keeps the end-effector motion (J Δθ = ẋ_e, J⁺ undamped), s = 1 and k_z ≠ 0; the
+    part of Δθ off the end-effector motion is dropped (tracking comes first, as for every method).
+    """
+    J_pinv = pseudoinverse(J, params.damping, params.singular_threshold)
+    v = step - J_pinv @ end_effector_motion
+    null = v - J_pinv @ (J @ v)
+    return safe_divide(null, params.null_space_gain)
+
+
+def escape_in_null_space(J: jax.Array, J_o: jax.Array, closest: jax.Array, normal: jax.Array,
+                         end_effector_motion: jax.Array, params: ControllerParams) -> jax.Array:
+    """Maciejewski–Klein's z: (m,) from the end-effector Jacobian J: (w, m), the closest point's
+    Jacobian J_o: (w, m), its clearance () and unit escape direction (w,); zero beyond d_s."""
+    m = J.shape[1]
+    J_pinv = pseudoinverse(J, params.damping, params.singular_threshold)
+    null = jnp.eye(m, dtype=J.dtype) - J_pinv @ J
+    ratio = jnp.clip(closest / params.safe_distance, 0.0, 1.0)
+    speed = params.rotation_step * params.safe_distance * (1.0 - ratio) ** 2
+    escape = speed * normal
+    A = J_o @ null
+    z = pseudoinverse(A, params.damping, params.singular_threshold) @ (escape - J_o @ (J_pinv @ end_effector_motion))
+    return jnp.where(closest < params.safe_distance, z, 0.0)

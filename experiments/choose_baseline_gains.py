@@ -24,7 +24,8 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from jaxposture import batch, config, suite
+from jaxposture import batch, config
+from jaxposture.scenarios import families as suite
 
 SAFE_DISTANCES = (0.25, 0.4, 0.7, 1.0, 1.4)
 ROTATION_STEPS_DEG = (1.25, 2.5, 5.0, 10.0, 20.0, 40.0)

@@ -20,7 +20,9 @@ from pathlib import Path
 
 import numpy as np
 
-from jaxposture import batch, config, params as params_module, suite
+from jaxposture import batch, config
+from jaxposture.core import params as params_module
+from jaxposture.scenarios import families as suite
 
 CANDIDATES = {
     "null_space_gain": [0.5, 1.0, 1.5],

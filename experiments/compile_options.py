@@ -18,7 +18,8 @@ import numpy as np
 
 from _common import ROOT
 
-from jaxposture import batch, bench, config, suite, tune
+from jaxposture import batch, bench, config, tune
+from jaxposture.scenarios import families as suite
 from jaxposture.rollout import rollout
 
 SETTINGS = {"default": {"xla_cpu_use_fusion_emitters": True}, "elemental": {"xla_cpu_use_fusion_emitters": False}}

@@ -39,7 +39,7 @@ clearance = jax.grad(lambda p, s: rollout(s, p, method="pseudoinverse")[0].min_c
 timed("gradient of the min clearance", jax.jit(clearance), params, one)
 
 # The geometry alone: every link of an 11-link arm against 8 polygons of 6 vertices.
-from jaxposture import geometry  # noqa: E402
+from jaxposture.planar import geometry
 
 H = jnp.asarray(jax.random.normal(jax.random.PRNGKey(0), (12, 2)))
 V = jnp.asarray(jax.random.normal(jax.random.PRNGKey(1), (8, 6, 2)))
@@ -54,7 +54,7 @@ for name in ("signed_distance", "_turning_terms"):
     timed(f"geometry.{name}, gradient", jax.jit(jax.grad(total, argnums=(0, 1))), H, V)
 
 # And what the derivatives cost when run: one tuning loss + gradient on 8 suite scenes x 100 steps.
-from jaxposture import suite  # noqa: E402
+from jaxposture.scenarios import families as suite
 
 batch8 = tune.truncate(suite.stack_scenes(suite.make_family("clutter", 8, seed=0, num_links=11, steps=200),
                                           jnp.float64), 100)

@@ -31,7 +31,7 @@ from pathlib import Path
 import jax
 import pytest
 
-from jaxposture import compiling
+from jaxposture.core import compiling
 
 _CACHE = "JAX_COMPILATION_CACHE_DIR"
 
@@ -84,7 +84,7 @@ _GROUPS = {
     "test_properties.py": "tune-gradient",  # the same loss gradient, and test_singular.py's step shapes
     "test_rollout.py": "fig6-60-steps",  # the short Fig. 6 episode, float64, as one compiled rollout
     "test_batch.py": "fig6-60-steps",
-    "test_scenes.py": "cli-rollouts",  # runner._rollout on the built-in Fig. 5 and Fig. 6 files
+    "test_scenes.py": "cli-rollouts",  # episode.jitted_rollout on the built-in Fig. 5 and Fig. 6 files
     "test_cli.py": "cli-rollouts",
 }
 # Rough seconds per file on a 2-core machine (measured with both workers busy); groups are queued

@@ -10,18 +10,23 @@ import jax.numpy as jnp
 import numpy as np
 import pytest
 
-from jaxposture import baselines3d, controller_params, damper, posture3d
-from jaxposture.control import pseudoinverse
-from jaxposture.geometry3d import escape_terms3d, pad_polyhedra, prepare_polyhedron
-from jaxposture.spatial import SpatialArm, jacobian, joint_positions
+import jaxposture as jp
+from jaxposture import controller_params
+from jaxposture.core.qp import DamperSettings
+from jaxposture.spatial import baselines as baselines3d
+from jaxposture.spatial import damper as damper3d
+from jaxposture.spatial.obstacles import clearance as spatial_clearance
+from jaxposture.core.linalg import pseudoinverse
+from jaxposture.spatial.geometry import escape_terms as escape_terms3d, pad_polyhedra, prepare_polyhedron
+from jaxposture.spatial.kinematics import SpatialArm, jacobian, joint_positions
 
 LENGTHS = jnp.array([2.0, 1.8, 1.6, 1.4, 1.2, 1.0])
 THETA = jnp.radians(jnp.array([[10.0, 30.0], [20.0, 15.0], [-15.0, 20.0], [30.0, 10.0], [0.0, 15.0], [-20.0, 10.0]]))
 ARM = SpatialArm(lengths=LENGTHS, base=jnp.zeros(3), radius=jnp.asarray(0.1), joint_limits=None)
 BASELINES = ("potential-field", "maciejewski-klein", "velocity-damper")
 
-step = jax.jit(posture3d.spatial_posture_step, static_argnames="method")
-arm_clearance = jax.jit(posture3d.clearance)
+step = jax.jit(jp.posture_step, static_argnames="method")
+arm_clearance = jax.jit(spatial_clearance)
 link_terms = jax.jit(jax.vmap(escape_terms3d, in_axes=(None, None, 0)))  # one link, every obstacle
 
 
@@ -67,7 +72,7 @@ def test_normal_rates_are_point_jacobians_along_the_normal():
 
     @jax.jit  # both sides in one program
     def both(theta):
-        by_hand = baselines3d._normal_rates(theta, joint_positions(ARM, theta), points(theta), normals)
+        by_hand = baselines3d.normal_rates(theta, joint_positions(ARM, theta), points(theta), normals)
         return by_hand, jax.jacfwd(points)(theta)  # (n, 2, n, 2), (n, 2, 3, n, 2)
 
     by_hand, jac = both(THETA)
@@ -110,10 +115,11 @@ def test_velocity_damper_rows_hold_on_the_solved_step(scene):
 
     @jax.jit  # the rows, the motion and the solved z in one program
     def solved(theta, obstacles, active, params):
-        rows, upper = baselines3d.damper_rows(ARM, theta, obstacles, active, params)
-        normal = baselines3d._pair_terms(ARM, theta, obstacles, active, None)[3]
+        rows, upper = damper3d.damper_rows(ARM, theta, obstacles, active, params)
+        normal = baselines3d.pair_terms(ARM, theta, obstacles, active)[3]
         motion = -0.003 * normal[3, 0]  # the end-effector moves the way link 4 would approach the cube
-        z = baselines3d.velocity_damper_velocity(ARM, theta, obstacles, active, motion, params, iterations=200)
+        z = damper3d.velocity_damper_velocity(ARM, theta, obstacles, active, motion, params,
+                                            settings=DamperSettings(iterations=200))
         return rows, upper, motion, z
 
     rows, upper, motion, z = map(np.asarray, solved(THETA, obstacles, active, params))
@@ -147,12 +153,16 @@ def test_gradients_are_finite_at_contact(method):
     obstacles = jax.tree.map(jnp.asarray, pad_polyhedra(hulls))
     active = jnp.array([True, True])
     params = controller_params(jnp.float64)
-    fn = posture3d.METHODS[method]
+    fn = jp.METHODS[method].spatial
     g = jax.jit(jax.grad(lambda th, p: jnp.sum(fn(ARM, th, obstacles, active, jnp.zeros(3), p) ** 2),
                          argnums=(0, 1)))(THETA, params)
     assert all(np.all(np.isfinite(x)) for x in jax.tree.leaves(g))
 
 
-def test_damper_constants_are_shared_with_the_planar_damper():
-    assert baselines3d.velocity_damper_velocity.__kwdefaults__ == {
-        "iterations": damper.ITERATIONS, "rho": damper.RHO, "stop_fraction": damper.STOP_FRACTION}
+def test_the_damper_settings_are_the_methods_own():
+    """Both damper z functions read the settings the registry gives the method (one set for 2-D and 3-D)."""
+    method = jp.METHODS["velocity-damper"]
+    assert method.settings == DamperSettings() and method.traced_setting_names() == (
+        "stop_fraction", "rho", "tracking_penalty", "tracking_weight")
+    params = jp.methods.default_params("velocity-damper", jnp.float64)
+    assert isinstance(params.settings, DamperSettings) and float(params.settings.stop_fraction) == 0.3

@@ -18,7 +18,8 @@ import numpy as np
 import pytest
 
 import jaxposture as jp
-from jaxposture import batch, config, suite
+from jaxposture import batch, config
+from jaxposture.scenarios import families as suite
 
 from _shapes import quadrilaterals
 

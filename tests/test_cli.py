@@ -19,7 +19,9 @@ import pytest
 import shapely
 
 import jaxposture as jp
-from jaxposture import cli, config, runner
+from jaxposture import cli, config
+from jaxposture import episode
+from jaxposture.cli import run as cli_run
 
 FIG6 = Path(jp.__file__).parent / "scenes" / "fig6_dynamic.toml"
 STEPS = 800  # the built-in file's own length
@@ -232,7 +234,7 @@ def test_a_failure_while_writing_leaves_no_partial_output(scene_file, tmp_path, 
         (folder / "snapshots.png").write_bytes(b"half")
         raise RuntimeError("disk full")
 
-    monkeypatch.setattr(runner, "write_figures", failing_figures)
+    monkeypatch.setattr(cli_run, "write_figures", failing_figures)
     with pytest.raises(RuntimeError, match="disk full"):
         run_cli("run", scene_file, "--out", out)
     assert [p.name for p in tmp_path.iterdir()] == (["out"] if existing else [])

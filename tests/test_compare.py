@@ -6,7 +6,8 @@ import jax
 import numpy as np
 import pytest
 
-from jaxposture import cli, compare, config, suite
+from jaxposture import cli, compare, config
+from jaxposture.scenarios import families as suite
 from jaxposture.rollout import rollout
 
 _run = jax.jit(rollout, static_argnames=("method",))

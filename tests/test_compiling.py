@@ -9,7 +9,9 @@ import jax.numpy as jnp
 import numpy as np
 import pytest
 
-from jaxposture import cli, compiling, geometry
+from jaxposture import cli
+from jaxposture.core import compiling
+from jaxposture.planar import geometry
 
 DEFAULT = {"xla_cpu_use_fusion_emitters": True}  # XLA's own default, whatever XLA_FLAGS says
 
@@ -53,11 +55,11 @@ def test_a_bad_setting_is_one_line_naming_it(monkeypatch, capsys, tmp_path):
 
 
 FRESH = r"""
-import jaxposture, jaxposture.batch, jaxposture.tune, jaxposture.runner, jaxposture.cli
+import jaxposture, jaxposture.batch, jaxposture.tune, jaxposture.episode, jaxposture.cli, jaxposture.scenarios.families
 from jax._src import xla_bridge
 assert not xla_bridge.backends_are_initialized(), "importing the package started JAX's backend"
 import jax, jax.numpy as jnp
-from jaxposture import compiling
+from jaxposture.core import compiling
 def reduction(x):  # a reduction that the two emitters fuse differently
     return jnp.sum(jnp.sin(x) * jnp.cos(x[::-1]))
 x = jnp.ones(64)

@@ -473,13 +473,15 @@ def test_limits_on_steps_and_magnitudes_are_refused_in_one_line():
 
 
 def test_each_method_takes_its_own_defaults_unless_the_file_sets_them():
-    from jaxposture.params import METHOD_DEFAULTS, defaults_for
+    from jaxposture.methods import METHODS, defaults_for
 
     data = {"arm": {"lengths": [1.0, 1.0, 1.0], "initial_angles_deg": [0, 0, 0]},
             "path": {"waypoints": [[3.0, 0.0], [2.5, 0.5]], "steps": 5}}
     scenario = config.parse(data)
     assert scenario.controller["safe_distance"] == defaults_for("posture")["safe_distance"]
-    for method, own in METHOD_DEFAULTS.items():
+    own_defaults = {name: m.defaults for name, m in METHODS.items() if m.defaults}
+    assert set(own_defaults) == {"potential-field", "maciejewski-klein"}
+    for method, own in own_defaults.items():
         switched = scenario.with_controller(method=method)
         assert switched.controller["safe_distance"] == pytest.approx(own["safe_distance"])
         assert math.radians(switched.controller["rotation_step_deg"]) == pytest.approx(own["rotation_step"])

@@ -11,7 +11,10 @@ import numpy as np
 import pytest
 
 import jaxposture as jp
-from jaxposture import config, damper
+from jaxposture import config
+from jaxposture.core import qp
+from jaxposture.core.linalg import null_space_part
+from jaxposture.planar import damper
 from jaxposture.rollout import rollout
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -22,7 +25,7 @@ def _loss(arm, theta, vertices, active, motion, params):
     """Σ_i i·z_i of the method's z (velocity_damper_velocity), with (Δθ_qp, z). The step is
     traced again beside the method; XLA computes the identical QP solve once."""
     step = damper.velocity_damper_step(arm, theta, vertices, active, motion, params)
-    z = damper.null_space_velocity(arm, theta, step, motion, params)
+    z = null_space_part(jp.jacobian(arm, theta), step, motion, params)
     return jnp.sum(z * jnp.arange(5.0)), (step, z)
 
 
@@ -86,7 +89,7 @@ def test_solve_qp_matches_an_active_set_enumeration():
     rng = np.random.default_rng(0)
     problems = [_random_qp(rng) for _ in range(24)]
     stacked = [np.stack(parts) for parts in zip(*problems)]
-    solve = jax.jit(jax.vmap(lambda *qp: damper.solve_qp(*qp, iterations=3000)))
+    solve = jax.jit(jax.vmap(lambda *qp: qp.solve_qp(*qp, iterations=3000)))
     x = np.asarray(solve(*stacked))
     for (P, q, A, lower, upper, box_lower, box_upper), got in zip(problems, x):
         finite = np.isfinite(lower)
@@ -98,7 +101,7 @@ def test_solve_qp_matches_an_active_set_enumeration():
 
 def test_soft_rows_are_an_exact_l1_penalty():
     # One variable, target 1, soft row x ≤ 0 at price μ: x* = max(1 - μ, 0), exactly 0 once μ ≥ 1.
-    solve = jax.jit(lambda mu: damper.solve_qp(
+    solve = jax.jit(lambda mu: qp.solve_qp(
         jnp.eye(1), -jnp.ones(1), jnp.ones((1, 1)), jnp.full(1, -jnp.inf), jnp.zeros(1),
         jnp.full(1, -10.0), jnp.full(1, 10.0), penalty=mu[None], iterations=500))
     for mu in [0.25, 0.5, 2.0]:
@@ -136,7 +139,7 @@ def test_damper_holds_and_tracking_is_kept_where_the_pseudoinverse_step_violates
     np.testing.assert_allclose(method, z, atol=1e-12)
 
 
-_long_solve = jax.jit(lambda *qp: damper.solve_qp(*qp, iterations=50 * damper.ITERATIONS))
+_long_solve = jax.jit(lambda *qp: qp.solve_qp(*qp, iterations=50 * qp.DamperSettings().iterations))
 
 
 def test_default_iterations_solve_a_damper_qp_to_tolerance():
@@ -144,9 +147,9 @@ def test_default_iterations_solve_a_damper_qp_to_tolerance():
     # solver run 50 times longer, checked to meet every constraint and to track.
     arm, theta, vertices, active, right = _scene(gap=0.3)
     motion = 0.1 * right + jnp.array([0.0, -0.02])
-    qp = _rows_and_qp(arm, theta, vertices, active, motion, PARAMS)[-1]
-    exact = np.asarray(_long_solve(*qp))
-    _, _, A, _, upper, _, high, _ = (np.asarray(a) for a in qp)
+    problem = _rows_and_qp(arm, theta, vertices, active, motion, PARAMS)[-1]
+    exact = np.asarray(_long_solve(*problem))
+    _, _, A, _, upper, _, high, _ = (np.asarray(a) for a in problem)
     assert np.all(A[:-2] @ exact <= upper[:-2] + 1e-10) and np.all(np.abs(exact) <= high + 1e-12)
     assert np.max(np.abs(exact)) > high[0] - 1e-9  # the box binds
     np.testing.assert_allclose(A[-2:] @ exact, motion, atol=1e-10)
@@ -159,9 +162,9 @@ def test_tracking_gives_way_only_where_it_conflicts_with_the_dampers():
     # and tracking cannot all hold; the ℓ1 slack keeps the QP feasible, the dampers and box hold.
     arm, theta, vertices, active, right = _scene(gap=0.2)
     motion = 0.1 * right + jnp.array([0.0, -0.02])
-    qp = _rows_and_qp(arm, theta, vertices, active, motion, PARAMS)[-1]
-    exact = np.asarray(_long_solve(*qp))
-    _, _, A, _, upper, _, high, _ = (np.asarray(a) for a in qp)
+    problem = _rows_and_qp(arm, theta, vertices, active, motion, PARAMS)[-1]
+    exact = np.asarray(_long_solve(*problem))
+    _, _, A, _, upper, _, high, _ = (np.asarray(a) for a in problem)
     assert np.all(A[:-2] @ exact <= upper[:-2] + 1e-10) and np.all(np.abs(exact) <= high + 1e-12)
     assert 1e-3 < np.max(np.abs(A[-2:] @ exact - motion)) < np.max(np.abs(motion))
 
@@ -212,4 +215,4 @@ def test_vmap_equals_a_loop_and_joint_limits_hold():
     np.testing.assert_allclose(batched, looped, atol=1e-12)  # float64
     after = thetas + batched
     assert np.all(after >= limits[None, :, 0] - 1e-12) and np.all(after <= limits[None, :, 1] + 1e-12)
-    assert jp.METHODS["velocity-damper"] is damper.velocity_damper_velocity  # what rollouts call
+    assert jp.METHODS["velocity-damper"].planar is damper.velocity_damper_velocity  # what rollouts call

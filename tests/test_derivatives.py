@@ -6,7 +6,7 @@ import jax.numpy as jnp
 import numpy as np
 import pytest
 
-from jaxposture import geometry
+from jaxposture.planar import geometry
 
 RNG = np.random.default_rng(2024)
 N = 400

@@ -5,7 +5,7 @@ import jax.numpy as jnp
 import numpy as np
 from shapely.geometry import LineString, MultiPoint, Point, Polygon
 
-from jaxposture import geometry
+from jaxposture.planar import geometry
 
 
 def _pairs(n=3000, seed=0):

@@ -53,7 +53,8 @@ def check_outcome(outcome):
     assert isinstance(s.steps, int) and s.steps >= 1
     assert s.waypoints.ndim == 2 and s.waypoints.shape[1] == dim and len(s.waypoints) >= 1
     assert np.all(np.linalg.norm(s.waypoints - s.base, axis=1) <= s.reach)
-    assert set(s.controller) == set(config.SCHEMA["controller"]) and s.controller["method"] in jp.METHODS
+    own = jp.METHODS[s.controller["method"]].setting_names()  # a method's own settings are keys too
+    assert set(s.controller) == set(config.SCHEMA["controller"]) | set(own)
     assert all(math.isfinite(v) for k, v in s.controller.items() if k != "method")
     assert s.controller["safe_distance"] > 0
     for p in s.obstacles:

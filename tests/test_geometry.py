@@ -15,7 +15,7 @@ from shapely.geometry.polygon import orient
 
 import jax
 import jax.numpy as jnp
-from jaxposture import geometry
+from jaxposture.planar import geometry
 
 # Absolute tolerances against float64 oracles, for coordinates of size O(1)-O(10).
 ATOL64 = 1e-9

@@ -20,7 +20,7 @@ from hypothesis import strategies as st
 
 import jax
 import jax.numpy as jnp
-from jaxposture import geometry3d as g
+from jaxposture.spatial import geometry as g
 
 fcl = pytest.importorskip("fcl")  # in the test extra; skipped only where it cannot be installed
 
@@ -36,8 +36,8 @@ def all_outputs(p0, p1, polyhedron):
     return (
         *g.segment_polyhedron_distance(p0, p1, polyhedron),
         *g.signed_segment_polyhedron_distance(p0, p1, polyhedron),
-        *g.escape_terms3d(p0, p1, polyhedron),
-        g.signed_distance3d(p0, p1, polyhedron),
+        *g.escape_terms(p0, p1, polyhedron),
+        g.signed_distance(p0, p1, polyhedron),
     )
 
 
@@ -234,14 +234,14 @@ def test_hull_of_known_solids():
     # Points inside, on a face and on edges are not corners.
     extra = np.array([[0.5, 0.5, 0.5], [0.5, 0.5, 1.0], [0.0, 0.5, 0.0], [1.0, 1.0, 0.3]])
     box = g.prepare_polyhedron(np.concatenate([cube, extra]))
-    assert [len(getattr(box, f)) for f in g._FIELDS] == [8, 12, 6, 6, 3]
+    assert [len(getattr(box, f)) for f in g.FIELDS] == [8, 12, 6, 6, 3]
     assert {tuple(x) for x in box.vertices} == {tuple(x) for x in cube}
     axes = np.concatenate([np.eye(3), -np.eye(3)])
     np.testing.assert_allclose(np.sort(box.normals, axis=0), np.sort(axes, axis=0), atol=1e-15)
     tetrahedron = g.prepare_polyhedron(np.array([[0, 0, 0], [1, 0, 0], [0, 1, 0], [0, 0, 1.0]]))
-    assert [len(getattr(tetrahedron, f)) for f in g._FIELDS] == [4, 6, 4, 4, 6]
+    assert [len(getattr(tetrahedron, f)) for f in g.FIELDS] == [4, 6, 4, 4, 6]
     octahedron = g.prepare_polyhedron(np.concatenate([np.eye(3), -np.eye(3)]))
-    assert [len(getattr(octahedron, f)) for f in g._FIELDS] == [6, 12, 8, 8, 6]
+    assert [len(getattr(octahedron, f)) for f in g.FIELDS] == [6, 12, 8, 8, 6]
 
 
 def test_hull_of_random_points_is_the_convex_hull():
@@ -280,7 +280,7 @@ def test_pad_polyhedra_shapes():
     box = g.prepare_polyhedron(np.array(list(itertools.product((0.0, 1.0), repeat=3))))
     tetrahedron = g.prepare_polyhedron(np.array([[0, 0, 0], [1, 0, 0], [0, 1, 0], [0, 0, 1.0]]))
     batch = g.pad_polyhedra([box, tetrahedron])
-    shapes = [getattr(batch, f).shape for f in g._FIELDS]
+    shapes = [getattr(batch, f).shape for f in g.FIELDS]
     assert shapes == [(2, 8, 3), (2, 12, 2, 3), (2, 6, 3), (2, 6, 3), (2, 6, 3)]
     np.testing.assert_array_equal(batch.vertices[1, 4:], np.repeat(tetrahedron.vertices[-1:], 4, 0))
     assert g.pad_polyhedra([box], **PAD).edges.shape == (1, 18, 2, 3)
@@ -364,7 +364,7 @@ def test_vmap_equals_loop_and_jit_equals_eager(cases):
     # Eager (op by op, slow to start): the controller's fast path, on a pair that meets.
     i = 4  # both ends inside
     with jax.disable_jit():
-        eager = g.escape_terms3d(jnp.asarray(p0[i]), jnp.asarray(p1[i]), padded(polyhedra[i]))
+        eager = g.escape_terms(jnp.asarray(p0[i]), jnp.asarray(p1[i]), padded(polyhedra[i]))
     for name, value in zip(("ed", "eh", "en"), eager):
         np.testing.assert_allclose(value, out[name][i], atol=1e-12, rtol=0, err_msg=name)
 

@@ -9,7 +9,9 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 
 import jaxposture as jp
-from jaxposture import config, posture, suite
+from jaxposture import config
+from jaxposture.planar import posture
+from jaxposture.scenarios import families as suite
 
 _run = jax.jit(jp.rollout, static_argnames=("method", "keep_trajectory"))
 

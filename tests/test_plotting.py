@@ -5,19 +5,18 @@ failed to draw has almost no saturated pixels.
 """
 
 import ast
-import importlib.util
 from pathlib import Path
 
 import numpy as np
 import pytest
+from matplotlib import colors
+from matplotlib.patches import Polygon
 from PIL import Image
 
-# Loaded by file path: plotting needs only NumPy and matplotlib, and this keeps its tests
-# independent of the rest of the package (which is imported by jaxposture/__init__.py).
-_SOURCE = Path(__file__).resolve().parents[1] / "jaxposture" / "plotting.py"
-_spec = importlib.util.spec_from_file_location("jaxposture_plotting_under_test", _SOURCE)
-plotting = importlib.util.module_from_spec(_spec)
-_spec.loader.exec_module(plotting)
+from jaxposture import plotting
+from jaxposture.plotting import planar as planar_plots
+
+_SOURCES = sorted((Path(__file__).resolve().parents[1] / "jaxposture" / "plotting").glob("*.py"))
 
 PNG_MAGIC = b"\x89PNG\r\n\x1a\n"
 GIF_MAGICS = (b"GIF87a", b"GIF89a")
@@ -112,10 +111,10 @@ def test_snapshots_draw_moving_obstacle_at_each_moment_in_the_arms_colour():
     """Fig. 6's point: at every shown step the moving polygon is drawn where it was then, in the
     colour of the arm at that step; the static one is drawn once, the padding slot never."""
     joints, obstacles, active, target = _episode(num_steps=60)
-    fig = plotting._snapshots_figure(joints, obstacles, active, target, moments=5, dt=None,
+    fig = planar_plots._snapshots_figure(joints, obstacles, active, target, moments=5, dt=None,
                                      link_radius=None, title="t")
     ax = fig.axes[0]
-    polygons = [patch for patch in ax.patches if isinstance(patch, plotting.Polygon)]
+    polygons = [patch for patch in ax.patches if isinstance(patch, Polygon)]
 
     def drawn(vertices):
         return [p for p in polygons
@@ -123,7 +122,7 @@ def test_snapshots_draw_moving_obstacle_at_each_moment_in_the_arms_colour():
 
     def arm_colour(k):
         (line,) = [l for l in ax.lines if np.array_equal(l.get_xydata(), joints[k])]
-        return np.array(plotting.colors.to_rgba(line.get_color()))
+        return np.array(colors.to_rgba(line.get_color()))
 
     steps = [0, 15, 30, 45, 60]
     for k in steps:
@@ -138,8 +137,8 @@ def test_snapshots_draw_moving_obstacle_at_each_moment_in_the_arms_colour():
 
 def test_moving_obstacles_are_detected():
     joints, obstacles, active, target = _episode()
-    np.testing.assert_array_equal(plotting._moving(obstacles, active), [False, True, False])
-    np.testing.assert_array_equal(plotting._moving(obstacles, np.ones(3, bool)),
+    np.testing.assert_array_equal(planar_plots._moving(obstacles, active), [False, True, False])
+    np.testing.assert_array_equal(planar_plots._moving(obstacles, np.ones(3, bool)),
                                   [False, True, False])
 
 
@@ -241,15 +240,18 @@ def test_no_pyplot_figures_left_open(tmp_path):
     assert plt.get_fignums() == before
 
 
-def test_module_imports_only_numpy_matplotlib_pillow():
-    """plotting takes plain arrays: it must not import JAX or the rest of the package."""
-    tree = ast.parse(_SOURCE.read_text())
+@pytest.mark.parametrize("source", _SOURCES, ids=lambda p: p.name)
+def test_module_imports_only_numpy_matplotlib_pillow(source):
+    """plotting takes plain arrays: it must not import JAX, nor the package beyond its own
+    modules and the NumPy hull of jaxposture.core.hull."""
     roots = set()
-    for node in ast.walk(tree):
+    for node in ast.walk(ast.parse(source.read_text())):
         if isinstance(node, ast.Import):
             roots.update(alias.name.split(".")[0] for alias in node.names)
+        elif isinstance(node, ast.ImportFrom) and node.level == 1:
+            roots.add("." + (node.module or ""))
         elif isinstance(node, ast.ImportFrom):
-            assert node.level == 0, "relative import in plotting.py"
+            assert node.level == 0 or node.module == "core.hull", f"{source.name} imports ..{node.module}"
             roots.add(node.module.split(".")[0])
-    assert roots <= {"__future__", "math", "os", "collections", "pathlib", "numpy",
-                     "matplotlib", "PIL"}, roots
+    assert roots <= {"__future__", "math", "os", "collections", "pathlib", "numpy", "matplotlib", "PIL", "core",
+                     "mpl_toolkits", ".", ".common", ".charts", ".planar", ".spatial"}, roots

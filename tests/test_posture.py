@@ -9,7 +9,7 @@ import jax.numpy as jnp
 import numpy as np
 
 import jaxposture as jp
-from jaxposture import posture
+from jaxposture.planar import posture
 
 SQUARE = jnp.array([[0.0, 0.0], [1.0, 0.0], [1.0, 1.0], [0.0, 1.0]])
 
@@ -17,8 +17,8 @@ SQUARE = jnp.array([[0.0, 0.0], [1.0, 0.0], [1.0, 1.0], [0.0, 1.0]])
 @jax.jit
 def _eq19_grad_and_eq18(angle, length, pivot, lever, k, O, normal):
     """d(Eq. 19)/dθ by autodiff and Eq. 18 by hand, in one compiled function."""
-    grad = jax.grad(posture.eq19_squared_distance)(angle, length, pivot, lever, k)
-    return grad, posture.eq18_scaled_gradient(O, lever, normal)
+    grad = jax.grad(posture.squared_distance)(angle, length, pivot, lever, k)
+    return grad, posture.scaled_gradient(O, lever, normal)
 
 
 def test_eq18_by_hand_matches_grad_of_eq19():
@@ -61,7 +61,7 @@ def test_eq18_matches_derivative_of_the_true_distance():
             continue
         O = length * jnp.array([np.cos(angle), np.sin(angle)])
         lever = jnp.linalg.norm(pivot - h)
-        by_hand = posture.eq18_scaled_gradient(O, lever, (h - k) / d) * d * length
+        by_hand = posture.scaled_gradient(O, lever, (h - k) / d) * d * length
         np.testing.assert_allclose(by_hand, _d_sq_grad(jnp.asarray(angle), length, pivot), rtol=1e-6, atol=1e-9)
         checked += 1
 

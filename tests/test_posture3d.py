@@ -15,8 +15,11 @@ import jax.numpy as jnp
 import numpy as np
 import pytest
 
-from jaxposture import posture3d, spatial
-from jaxposture.params import controller_params
+import jaxposture as jp
+from jaxposture.spatial import kinematics as spatial
+from jaxposture.spatial import obstacles as spatial_obstacles
+from jaxposture.spatial import posture as posture3d
+from jaxposture.core.params import controller_params
 
 
 def _safe_norm(v):
@@ -54,7 +57,7 @@ NOWHERE = _spheres([[0.0, 0.0, 100.0], [0.0, 0.0, -100.0]], [0.1, 0.1])  # P = 2
 
 velocity = jax.jit(functools.partial(posture3d.posture_velocity, distance=sphere_terms))
 orientations = jax.jit(functools.partial(posture3d.desired_orientations, distance=sphere_terms))
-clearance = jax.jit(functools.partial(posture3d.clearance, distance=sphere_terms))
+clearance = jax.jit(functools.partial(spatial_obstacles.clearance, distance=sphere_terms))
 joint_angles = jax.jit(spatial.joint_angles)
 joint_positions = jax.jit(spatial.joint_positions)
 link_vectors = jax.jit(spatial.link_vectors)
@@ -76,7 +79,7 @@ def _beside(arm, theta, link, offset, radius=0.2):
 @jax.jit
 @functools.partial(jax.vmap, in_axes=(0, 0, 0, 0))
 def _grad_eq19(angles, pivot, lever, k):
-    return jax.grad(posture3d.eq23_squared_distance)(angles, pivot, lever, k)
+    return jax.grad(posture3d.squared_distance)(angles, pivot, lever, k)
 
 
 _directions = jax.jit(jax.vmap(spatial.direction))
@@ -87,7 +90,7 @@ _directions = jax.jit(jax.vmap(spatial.direction))
 def _eq23_by_hand(orientation, lever, normal, axis):
     """Eq. 23 by hand and the tilt axis the velocity uses, for a batch (one program)."""
     used = posture3d.tilt_axis(orientation, jnp.array([1.0, 0, 0]))
-    return posture3d.eq23_scaled_gradient(orientation, lever, normal, axis), used
+    return posture3d.scaled_gradient(orientation, lever, normal, axis), used
 
 
 def test_eq23_by_hand_matches_grad_of_the_rotated_distance():
@@ -124,7 +127,7 @@ def test_eq23_matches_derivative_of_the_true_sphere_distance():
         O = length * spatial.direction(angles[0], angles[1])
         d, h, normal = sphere_terms(pivot - O, pivot, sphere)
         axis = jnp.array([-jnp.sin(angles[0]), jnp.cos(angles[0]), 0.0])
-        by_hand = posture3d.eq23_scaled_gradient(O, jnp.linalg.norm(pivot - h), normal, axis) * d * length
+        by_hand = posture3d.scaled_gradient(O, jnp.linalg.norm(pivot - h), normal, axis) * d * length
         return d, by_hand, jax.grad(d_sq)(angles)
 
     checked = 0
@@ -239,7 +242,12 @@ def test_float32_matches_float64():
     np.testing.assert_allclose(z32, z64, atol=2e-3)  # float32, with its √ε32 ≈ 3e-4 rad blends
 
 
-step = jax.jit(posture3d.spatial_posture_step, static_argnames=("method", "distance"))
+step = jax.jit(jp.posture_step, static_argnames="method")
+# The methods with the sphere pair function: a method is a value, passed to the step as it is.
+SPHERE_METHODS = {
+    "posture": jp.Method(spatial=functools.partial(posture3d.posture_velocity, distance=sphere_terms)),
+    "pseudoinverse": jp.METHODS["pseudoinverse"],
+}
 
 
 @pytest.mark.parametrize("method", ["posture", "pseudoinverse"])
@@ -250,9 +258,7 @@ def test_step_tracks_the_target_and_stays_in_the_limits(method):
     next_target = target + np.array([0.01, -0.01, 0.005])
     spheres = _beside(arm, THETA, 4, offset=0.1)
     active = jnp.array([True, True])
-    theta_next, info = step(
-        arm, spheres, active, THETA, target, next_target, PARAMS, method=method, distance=sphere_terms
-    )
+    theta_next, info = step(arm, spheres, active, THETA, target, next_target, PARAMS, method=SPHERE_METHODS[method])
     assert theta_next.shape == (7, 2) and info.z.shape == (7, 2) and info.end_effector_motion.shape == (3,)
     # Eq. 3 is first order: the null-space share drifts the tip by O(|Δθ|²), |Δθ_i| ≤ 2°.
     drift = 3e-3 if method == "posture" else 1e-4
@@ -266,16 +272,16 @@ def test_step_tracks_the_target_and_stays_in_the_limits(method):
     if method == "posture":
         assert np.any(np.abs(desired) == 0.7), "here the unclipped θ^d_1 leaves the limits"
     with pytest.raises(ValueError):
-        posture3d.spatial_posture_step(arm, spheres, active, THETA, target, next_target, PARAMS, "nope")
+        jp.posture_step(arm, spheres, active, THETA, target, next_target, PARAMS, "nope")
 
 
 @pytest.mark.skipif(
     not os.environ.get("JAXPOSTURE_SLOW"),
-    reason="compiling geometry3d.escape_terms3d inside the step takes ~40-70 s; JAXPOSTURE_SLOW=1 runs it",
+    reason="compiling spatial.geometry.escape_terms inside the step takes ~40-70 s; JAXPOSTURE_SLOW=1 runs it",
 )
 def test_convex_polyhedron_obstacles_by_default():
-    """The default pair function, geometry3d.escape_terms3d, on a box above the last link."""
-    geometry3d = pytest.importorskip("jaxposture.geometry3d")
+    """The default pair function, spatial.geometry.escape_terms, on a box above the last link."""
+    from jaxposture.spatial import geometry as geometry3d
     H = spatial.joint_positions(ARM, THETA)
     centre = np.asarray(H[6] + H[7]) / 2 + np.array([0.0, 0.0, 0.45])
     corners = centre + 0.4 * np.array(list(np.ndindex(2, 2, 2))) - 0.2

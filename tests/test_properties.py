@@ -25,7 +25,8 @@ from hypothesis import assume, given, settings
 from hypothesis import strategies as st
 
 import jaxposture as jp
-from jaxposture import config, geometry, tune
+from jaxposture import config, tune
+from jaxposture.planar import geometry
 
 F64 = jnp.float64
 LINKS = 6

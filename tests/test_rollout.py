@@ -8,6 +8,8 @@ jit with eager (an eager ``lax.scan`` compiles a program of its own).
 import dataclasses
 import math
 
+from pathlib import Path
+
 import jax
 import jax.numpy as jnp
 import numpy as np
@@ -16,7 +18,7 @@ import pytest
 import jaxposture as jp
 from jaxposture import config
 
-FIG6 = config.load(config.Path(jp.__file__).parent / "scenes" / "fig6_dynamic.toml")
+FIG6 = config.load(Path(jp.__file__).parent / "scenes" / "fig6_dynamic.toml")
 
 
 _TRACES = []  # one entry per trace (i.e. compile) of _run

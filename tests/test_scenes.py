@@ -6,7 +6,8 @@ from pathlib import Path
 import pytest
 
 import jaxposture as jp
-from jaxposture import config, runner
+from jaxposture import config
+from jaxposture import episode
 
 ROOT = Path(__file__).resolve().parents[1]
 BUILTIN = Path(jp.__file__).parent / "scenes"
@@ -24,11 +25,11 @@ def test_posture_is_collision_free_and_pseudoinverse_collides(name):
     assert scenario.controller["method"] == "posture"
     # The command line's own jitted rollout, called as `jaxposture run` calls it: test_cli.py's
     # runs of the same file reuse these two programs.
-    summary, _ = runner._rollout(scene, params, method="posture")
+    summary, _ = episode.jitted_rollout(scene, params, method="posture")
     assert int(summary.first_contact_step) == -1
     assert float(summary.min_clearance) > 0
     assert float(summary.max_tracking_error) <= 1e-3 * scenario.reach
-    plain, _ = runner._rollout(scene, params, method="pseudoinverse")
+    plain, _ = episode.jitted_rollout(scene, params, method="pseudoinverse")
     assert int(plain.first_contact_step) >= 0
     assert float(plain.min_clearance) < 0
 

@@ -4,8 +4,8 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from jaxposture import spatial
-from jaxposture.control import pseudoinverse
+from jaxposture.spatial import kinematics as spatial
+from jaxposture.core.linalg import pseudoinverse
 
 
 def _arm(n, seed=0):

@@ -1,7 +1,7 @@
 """The 3-D product: built-in spatial scenes, ``jaxposture run`` on them, refusals, sweep and tune.
 
 3-D programs compile slowly, so the file shares them: every episode of a built-in scene goes
-through ``runner._rollout`` (the CLI's own jitted rollout) at the scene's full length, float32,
+through ``episode.jitted_rollout`` (the CLI's own jitted rollout) at the scene's full length, float32,
 so the CLI runs below reuse what the scene checks compiled. The refusals never compile.
 """
 
@@ -18,7 +18,9 @@ import pytest
 from PIL import Image
 
 import jaxposture as jp
-from jaxposture import cli, config, config3d, runner
+from jaxposture import cli, config
+from jaxposture.scenarios import spatial as config3d
+from jaxposture import episode
 
 BUILTIN = Path(jp.__file__).parent / "scenes"
 STATIC, DYNAMIC = BUILTIN / "spatial_static.toml", BUILTIN / "spatial_dynamic.toml"
@@ -40,7 +42,7 @@ def episodes():
     for path in (STATIC, DYNAMIC):
         scenario = config.load(path)
         scene, params = config.build_scene(scenario), config.build_params(scenario)
-        out[path.stem] = scenario, {m: runner._rollout(scene, params, method=m) for m in ("posture", "pseudoinverse")}
+        out[path.stem] = scenario, {m: episode.jitted_rollout(scene, params, method=m) for m in ("posture", "pseudoinverse")}
     return out
 
 
@@ -98,7 +100,7 @@ def test_beyond_reach_targets_are_flagged_in_3d(episodes):
     scenario, _ = episodes["spatial_dynamic"]
     scene, params = config.build_scene(scenario), config.build_params(scenario)
     far = scene.targets.at[200:].set(jnp.asarray(scenario.base + [0.0, 0.0, 2 * scenario.reach], jnp.float32))
-    summary, _ = runner._rollout(dataclasses.replace(scene, targets=far), params, method="posture")
+    summary, _ = episode.jitted_rollout(dataclasses.replace(scene, targets=far), params, method="posture")
     assert int(summary.first_unreachable_step) == 200
 
 

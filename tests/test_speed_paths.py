@@ -1,11 +1,11 @@
 """The control step's speed paths agree with the reference computations they replace.
 
-* ``geometry._turning_terms`` (lever and sine of the escape normal, no witness points) against
+* ``geometry.turning_terms`` (lever and sine of the escape normal, no witness points) against
   :func:`geometry.escape_terms` (itself checked against the full signed distance and shapely).
 * :func:`posture.escape_angles` against Eq. (18)/(20) written out from escape_terms, as the
   control step computed them before.
-* ``posture._wrap_by_rounding`` against :func:`posture.wrap_angle`.
-* the polygons' edge rows made once (``geometry._edge_rows``) against each pair's own.
+* ``numerics.wrap_by_rounding`` against :func:`numerics.wrap_angle`.
+* the polygons' edge rows made once (``geometry.edge_rows``) against each pair's own.
 """
 
 import jax
@@ -14,7 +14,9 @@ import numpy as np
 import pytest
 from shapely.geometry import MultiPoint
 
-from jaxposture import geometry, posture
+from jaxposture.core import numerics
+from jaxposture.planar import geometry
+from jaxposture.planar import posture
 
 
 def _pairs(n=3000, seed=0, vertices=8):
@@ -33,7 +35,7 @@ def _pairs(n=3000, seed=0, vertices=8):
 
 def test_turning_terms_match_escape_terms():
     p0, p1, V = _pairs()
-    d, lever, sine_num, sine_den = map(np.asarray, jax.jit(jax.vmap(geometry._turning_terms))(p0, p1, V))
+    d, lever, sine_num, sine_den = map(np.asarray, jax.jit(jax.vmap(geometry.turning_terms))(p0, p1, V))
     ed, hx, hy, nx, ny = map(np.asarray, jax.jit(jax.vmap(geometry.escape_terms))(p0, p1, V))
     p0, p1 = np.asarray(p0), np.asarray(p1)  # the checks below on the host, not op by op in JAX
     np.testing.assert_allclose(d, ed, atol=1e-12)  # float64
@@ -56,7 +58,7 @@ def _per_polygon(fn, p0, p1, vertices, rows):
 
 
 def _both_ways(fn):
-    return jax.jit(jax.vmap(lambda a, b, v: (_per_polygon(fn, a, b, v, None), _per_polygon(fn, a, b, v, geometry._edge_rows(v))),
+    return jax.jit(jax.vmap(lambda a, b, v: (_per_polygon(fn, a, b, v, None), _per_polygon(fn, a, b, v, geometry.edge_rows(v))),
                             in_axes=(0, 0, None)))
 
 
@@ -70,18 +72,18 @@ def test_edge_rows_give_the_same_values():
     pick = np.r_[0:4, 100:120]  # _pairs makes its first 100 segments points
     p0, p1, V = p0[pick], p1[pick], V[pick]
     point = np.asarray(jnp.all(p0 == p1, axis=1))[:, None] & np.ones(len(pick), bool)  # (segment, polygon)
-    for fn in (geometry._turning_terms, geometry.escape_terms):
+    for fn in (geometry.turning_terms, geometry.escape_terms):
         without, with_rows = map(lambda xs: [np.asarray(x) for x in xs], _both_ways(fn)(p0, p1, V))
         d = without[0]
         assert 50 < np.sum(d <= 0) < d.size - 200 and np.sum(point) == 4 * len(pick)  # contact, clear, points
         for i, (a, b) in enumerate(zip(without, with_rows)):
-            if fn is geometry._turning_terms and i == 1:  # a point's lever is arbitrary: h = p1 either way
+            if fn is geometry.turning_terms and i == 1:  # a point's lever is arbitrary: h = p1 either way
                 a, b = a[~point], b[~point]
             np.testing.assert_allclose(b, a, rtol=0, atol=1e-14)  # float64
 
 
 # One compiled program per dtype for all the contact cases (eager dispatch compiled every primitive).
-_turning_gradient = jax.jit(jax.grad(lambda *x: sum(geometry._turning_terms(*x)), argnums=(0, 1, 2)))
+_turning_gradient = jax.jit(jax.grad(lambda *x: sum(geometry.turning_terms(*x)), argnums=(0, 1, 2)))
 
 
 @pytest.mark.parametrize("dtype", [jnp.float32, jnp.float64])
@@ -133,7 +135,7 @@ def test_escape_angles_match_eq18_from_escape_terms(dtype, atol):
 def _wrap_both(x):
     """Both wraps and the fast one's derivative, as one program (as the control step runs them,
     compiled; eager dispatch compiled every primitive separately)."""
-    return posture._wrap_by_rounding(x), posture.wrap_angle(x), jax.vmap(jax.grad(posture._wrap_by_rounding))(x)
+    return numerics.wrap_by_rounding(x), numerics.wrap_angle(x), jax.vmap(jax.grad(numerics.wrap_by_rounding))(x)
 
 
 @pytest.mark.parametrize("dtype", [jnp.float32, jnp.float64])

@@ -5,8 +5,11 @@ import jax.numpy as jnp
 import numpy as np
 import pytest
 
-from jaxposture import cli, compare, config, config3d, suite
-from jaxposture.geometry3d import pad_polyhedra, signed_distance3d, translate_polyhedron
+from jaxposture import cli, compare, config
+from jaxposture.scenarios import spatial as config3d
+from jaxposture.scenarios import families as suite
+from jaxposture.spatial.geometry import pad_polyhedra, translate_polyhedron
+from jaxposture.spatial.geometry import signed_distance as signed_distance3d
 from jaxposture.rollout import rollout
 
 LINKS, STEPS, SCENES = 6, 40, 3
@@ -48,7 +51,7 @@ def test_scenes_are_reproducible_and_round_trip_through_toml(families, tmp_path)
     assert all(np.array_equal(a.vertices, b.vertices) for a, b in zip(again.obstacles, first.obstacles))
     assert not np.array_equal(families["clutter3d"][1].initial_angles, first.initial_angles)
     path = tmp_path / "scene.toml"
-    path.write_text(suite.to_toml(first))
+    path.write_text(config.to_toml(first))
     loaded = config.load(path)
     np.testing.assert_allclose(loaded.initial_angles, first.initial_angles, atol=1e-9)
     np.testing.assert_allclose(loaded.targets(), first.targets(), atol=1e-8)

@@ -7,10 +7,12 @@ import jax.numpy as jnp
 import numpy as np
 import pytest
 
-from jaxposture import config, suite, tune
-from jaxposture.kinematics import joint_positions
-from jaxposture.rollout import clearance
+from jaxposture import config, tune
+from jaxposture.scenarios import families as suite
+from jaxposture.planar.kinematics import joint_positions
+from jaxposture.arms import clearance
 from jaxposture.batch import stack
+from jaxposture.cli.tune import run_tune
 
 from _shapes import quadrilaterals
 
@@ -100,7 +102,7 @@ def test_gradient_finite_at_contact(gap):
 def test_run_tune_writes_outputs(tmp_path):
     s = _tiny(0)
     out = tmp_path / "tuned"
-    report = tune.run_tune(s, out, iterations=2, dtype=jnp.float64)  # trains on s, evaluates on 4 clutter scenes
+    report = run_tune(s, out, iterations=2, dtype=jnp.float64)  # trains on s, evaluates on 4 clutter scenes
     assert {p.name for p in out.iterdir()} == {"tuned.toml", "history.json", "loss.png"}
     import json
 

@@ -11,13 +11,13 @@ import jax.numpy as jnp
 
 from ..core.linalg import null_space_part
 from ..core.params import ControllerParams
-from ..core.qp import DamperSettings, damper_bounds, solve_damper_qp
+from ..core.qp import DamperSettings, assemble_qp, damper_bounds, solve_damper_qp
 from .geometry import edge_rows, escape_terms
 from .kinematics import PlanarArm, jacobian, joint_positions
 
 
 def damper_rows(arm: PlanarArm, theta: jax.Array, vertices: jax.Array, active: jax.Array, params: ControllerParams,
-                settings: DamperSettings) -> tuple[jax.Array, jax.Array]:
+                settings: DamperSettings | None = None) -> tuple[jax.Array, jax.Array]:
     """The velocity dampers as rows: (A: (n·P, n), upper: (n·P,)), with A Δθ ≤ upper.
 
     Row i·P + p is -n̂ᵀ J_p for the point h of link i closest to polygon p (J_p: (2, n), only
@@ -29,6 +29,7 @@ def damper_rows(arm: PlanarArm, theta: jax.Array, vertices: jax.Array, active: j
     the bound is negative (the link must back away). Pairs at d ≥ d_s, or with an inactive
     polygon, have a zero row and bound +inf.
     """
+    settings = _settings(params, settings)
     n = theta.shape[0]
     H = joint_positions(arm, theta)
     per_polygon = jax.vmap(escape_terms, in_axes=(None, None, 0, 1))
@@ -47,6 +48,33 @@ def damper_rows(arm: PlanarArm, theta: jax.Array, vertices: jax.Array, active: j
     return rows.reshape(-1, n), damper_bounds(d, near, params, settings.stop_fraction).reshape(-1)
 
 
+def damper_qp(arm: PlanarArm, theta: jax.Array, vertices: jax.Array, active: jax.Array,
+              end_effector_motion: jax.Array, params: ControllerParams, settings: DamperSettings | None = None
+              ) -> tuple[jax.Array, ...]:
+    """The step's QP as :func:`~jaxposture.core.qp.solve_qp` arguments (P, q, A, lower, upper,
+    box_lower, box_upper, penalty): :func:`damper_rows` put together by :func:`~jaxposture.core.qp.assemble_qp`."""
+    settings = _settings(params, settings)
+    rows, upper = damper_rows(arm, theta, vertices, active, params, settings)
+    return assemble_qp(rows, upper, jacobian(arm, theta), theta, arm.joint_limits, end_effector_motion, params, settings)
+
+
+def velocity_damper_step(arm: PlanarArm, theta: jax.Array, vertices: jax.Array, active: jax.Array,
+                         end_effector_motion: jax.Array, params: ControllerParams,
+                         settings: DamperSettings | None = None) -> jax.Array:
+    """Δθ_qp: (n,) the QP's joint step [rad] (:func:`~jaxposture.core.qp.solve_damper_qp`)."""
+    settings = _settings(params, settings)
+    rows, upper = damper_rows(arm, theta, vertices, active, params, settings)
+    return solve_damper_qp(rows, upper, jacobian(arm, theta), theta, arm.joint_limits, end_effector_motion, params,
+                           settings)
+
+
+def _settings(params: ControllerParams, settings: DamperSettings | None) -> DamperSettings:
+    """The settings given, else those in ``params``, else the defaults."""
+    if settings is not None:
+        return settings
+    return DamperSettings() if params.settings is None else params.settings
+
+
 def velocity_damper_velocity(arm: PlanarArm, theta: jax.Array, vertices: jax.Array, active: jax.Array,
                              end_effector_motion: jax.Array, params: ControllerParams) -> jax.Array:
     """z: (n,) the null-space velocity that makes Eq. 3 take the velocity-damper QP's step [rad/step].
@@ -56,8 +84,5 @@ def velocity_damper_velocity(arm: PlanarArm, theta: jax.Array, vertices: jax.Arr
     through :func:`~jaxposture.core.linalg.null_space_part`: Eq. 3 reproduces it whenever the QP
     tracks and its step is within the box.
     """
-    settings = DamperSettings() if params.settings is None else params.settings
-    rows, upper = damper_rows(arm, theta, vertices, active, params, settings)
-    J = jacobian(arm, theta)
-    step = solve_damper_qp(rows, upper, J, theta, arm.joint_limits, end_effector_motion, params, settings)
-    return null_space_part(J, step, end_effector_motion, params)
+    step = velocity_damper_step(arm, theta, vertices, active, end_effector_motion, params)
+    return null_space_part(jacobian(arm, theta), step, end_effector_motion, params)

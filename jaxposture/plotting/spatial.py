@@ -28,7 +28,7 @@ from matplotlib.patches import Patch
 from mpl_toolkits.mplot3d.art3d import Poly3DCollection
 from PIL import Image
 
-from ..spatial.geometry import convex_hull_faces
+from ..core.hull import convex_hull_faces
 from .common import (
     DPI, GIF_DPI, LENGTH, MOVING_COLOUR, STATIC_EDGE, STATIC_FACE, TIME_CMAP, PathLike, evenly_spaced, fmt, save,
 )

@@ -16,10 +16,18 @@ from .baselines import normal_rates, pair_terms
 from .kinematics import SpatialArm, jacobian
 
 
+def _settings(params: ControllerParams, settings: DamperSettings | None) -> DamperSettings:
+    """The settings given, else those in ``params``, else the defaults."""
+    if settings is not None:
+        return settings
+    return DamperSettings() if params.settings is None else params.settings
+
+
 def damper_rows(arm: SpatialArm, theta: jax.Array, obstacles, active: jax.Array, params: ControllerParams,
-                settings: DamperSettings) -> tuple[jax.Array, jax.Array]:
+                settings: DamperSettings | None = None) -> tuple[jax.Array, jax.Array]:
     """The velocity dampers of :func:`jaxposture.planar.damper.damper_rows` for a spatial arm:
     (A: (n·P, 2n), upper: (n·P,)), with A Δθ.reshape(-1) ≤ upper."""
+    settings = _settings(params, settings)
     n = theta.shape[0]
     H, d, h, normal = pair_terms(arm, theta, obstacles, active)
     near = d < params.safe_distance  # inf (padding) is never near
@@ -28,10 +36,12 @@ def damper_rows(arm: SpatialArm, theta: jax.Array, obstacles, active: jax.Array,
 
 
 def velocity_damper_velocity(arm: SpatialArm, theta: jax.Array, obstacles, active: jax.Array,
-                             end_effector_motion: jax.Array, params: ControllerParams) -> jax.Array:
+                             end_effector_motion: jax.Array, params: ControllerParams,
+                             settings: DamperSettings | None = None) -> jax.Array:
     """z: (n, 2) for which Eq. 3 takes the velocity-damper QP's step (as
-    :func:`jaxposture.planar.damper.velocity_damper_velocity`) [rad/step]."""
-    settings = DamperSettings() if params.settings is None else params.settings
+    :func:`jaxposture.planar.damper.velocity_damper_velocity`) [rad/step]; ``settings`` None
+    takes those in ``params``, else the defaults."""
+    settings = _settings(params, settings)
     rows, upper = damper_rows(arm, theta, obstacles, active, params, settings)
     J = jacobian(arm, theta)
     limits = None if arm.joint_limits is None else arm.joint_limits.reshape(-1, 2)

@@ -47,12 +47,12 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
+from ..core.hull import MAX_POINTS, convex_hull_faces, np_cross
 from ..core.numerics import safe_inverse, safe_sqrt
 from ..core.pytree import pytree_dataclass
 
 Array = jax.Array
 
-MAX_POINTS = 64  # the host-side hull is brute force over point triples: O(n^4)
 
 
 @pytree_dataclass
@@ -67,99 +67,6 @@ class Polyhedron:
 
 
 # ----------------------------------------------------------------------------- host side
-
-
-def _np_cross(a: np.ndarray, b: np.ndarray) -> np.ndarray:
-    """Cross product over the last axis (np.cross is slow on small arrays)."""
-    return np.stack([
-        a[..., 1] * b[..., 2] - a[..., 2] * b[..., 1],
-        a[..., 2] * b[..., 0] - a[..., 0] * b[..., 2],
-        a[..., 0] * b[..., 1] - a[..., 1] * b[..., 0],
-    ], axis=-1)
-
-
-def _polygon_2d(points: np.ndarray, tol: float) -> list[int]:
-    """Indices of the strict convex hull of planar points, counter-clockwise (monotone chain)."""
-    order = sorted(range(len(points)), key=lambda i: (points[i, 0], points[i, 1]))
-
-    def turn(o, a, b):
-        return (points[a, 0] - points[o, 0]) * (points[b, 1] - points[o, 1]) - (
-            points[a, 1] - points[o, 1]
-        ) * (points[b, 0] - points[o, 0])
-
-    def chain(indices):
-        hull: list[int] = []
-        for i in indices:
-            while len(hull) >= 2 and turn(hull[-2], hull[-1], i) <= tol:
-                hull.pop()
-            hull.append(i)
-        return hull
-
-    lower, upper = chain(order), chain(order[::-1])
-    return lower[:-1] + upper[:-1]
-
-
-def convex_hull_faces(vertices) -> tuple[np.ndarray, list[list[int]]]:
-    """The convex hull of points as polygons: (points (n, 3) float64, faces).
-
-    Each face is a list of indices into the points, counter-clockwise seen from outside; coplanar
-    points are merged into one face and points inside faces or on edges are dropped. NumPy, for the
-    host (also what plotting needs). Brute force over point triples: every plane through three
-    points with all points on one side is a face, identified by the set of points on it.
-
-    Raises:
-      ValueError: a wrong shape, a non-finite coordinate, too few or too many points, or points
-        that are (nearly) coplanar.
-    """
-    points = np.asarray(vertices, dtype=np.float64)
-    if points.ndim != 2 or points.shape[1] != 3:
-        raise ValueError(f"polyhedron vertices must have shape (n, 3), got {points.shape}")
-    if not np.all(np.isfinite(points)):
-        raise ValueError("polyhedron vertices must be finite")
-    if not 4 <= len(points) <= MAX_POINTS:
-        raise ValueError(f"a polyhedron needs 4 to {MAX_POINTS} points, got {len(points)}")
-    centred = points - points.mean(axis=0)
-    scale = float(np.max(np.abs(centred)))
-    singular = np.linalg.svd(centred, compute_uv=False)
-    if scale == 0 or singular[2] <= 1e-9 * singular[0]:
-        raise ValueError("polyhedron points are coplanar (or coincident): the solid has no volume")
-    tol = 1e-9 * scale
-
-    triples = np.array(list(itertools.combinations(range(len(points)), 3)))
-    a, b, c = centred[triples[:, 0]], centred[triples[:, 1]], centred[triples[:, 2]]
-    normal = _np_cross(b - a, c - a)
-    length = np.linalg.norm(normal, axis=1)
-    keep = length > 1e-9 * scale * scale
-    normal, a = normal[keep] / length[keep, None], a[keep]
-    height = centred @ normal.T - np.sum(a * normal, axis=1)  # (n, triples): signed plane distance
-    planes: dict[frozenset, np.ndarray] = {}
-    for sign in (1.0, -1.0):
-        for column in np.flatnonzero(np.all(sign * height <= tol, axis=0)):  # supporting planes
-            on_plane = frozenset(np.flatnonzero(np.abs(height[:, column]) <= tol))
-            planes.setdefault(on_plane, sign * normal[column])
-
-    faces = []
-    for on_plane, outward in planes.items():
-        members = np.array(sorted(on_plane))
-        helper = np.array([1.0, 0.0, 0.0] if abs(outward[0]) < 0.9 else [0.0, 1.0, 0.0])
-        u = _np_cross(outward, helper)
-        u /= np.linalg.norm(u)
-        w = _np_cross(outward, u)  # (u, w, outward) right-handed: counter-clockwise from outside
-        planar = np.stack([centred[members] @ u, centred[members] @ w], axis=1)
-        ring = [int(members[i]) for i in _polygon_2d(planar, tol * scale)]
-        if len(ring) >= 3:
-            faces.append(ring)
-
-    edge_uses: dict[tuple[int, int], int] = {}
-    for ring in faces:
-        for i, j in zip(ring, ring[1:] + ring[:1]):
-            key = (min(i, j), max(i, j))
-            edge_uses[key] = edge_uses.get(key, 0) + 1
-    corners = {i for ring in faces for i in ring}
-    euler = len(corners) - len(edge_uses) + len(faces)
-    if any(uses != 2 for uses in edge_uses.values()) or euler != 2:
-        raise ValueError("polyhedron points are too nearly coplanar to build a consistent hull")
-    return points, faces
 
 
 def prepare_polyhedron(vertices) -> Polyhedron:
@@ -185,12 +92,12 @@ def prepare_polyhedron(vertices) -> Polyhedron:
     for ring in faces:
         corner = points[ring]
         centre = corner.mean(axis=0)
-        newell = np.sum(_np_cross(corner - centre, np.roll(corner, -1, axis=0) - centre), axis=0)
+        newell = np.sum(np_cross(corner - centre, np.roll(corner, -1, axis=0) - centre), axis=0)
         face_points.append(centre)
         normals.append(newell / np.linalg.norm(newell))
     units = np.stack([points[j] - points[i] for i, j in edges])
     units /= np.linalg.norm(units, axis=1, keepdims=True)
-    parallel = np.linalg.norm(_np_cross(units[:, None, :], units[None, :, :]), axis=-1) <= 1e-9
+    parallel = np.linalg.norm(np_cross(units[:, None, :], units[None, :, :]), axis=-1) <= 1e-9
     directions: list[int] = []  # one edge per class of parallel edges
     for i in range(len(units)):
         if not parallel[i, directions].any():
@@ -204,7 +111,7 @@ def prepare_polyhedron(vertices) -> Polyhedron:
     )
 
 
-_FIELDS = ("vertices", "edges", "face_points", "normals", "edge_directions")
+FIELDS = ("vertices", "edges", "face_points", "normals", "edge_directions")
 
 
 def pad_polyhedra(
@@ -228,14 +135,14 @@ def pad_polyhedra(
     if not polyhedra:
         raise ValueError("pad_polyhedra needs at least one polyhedron")
     counts = (vertex_count, edge_count, face_count, face_count, direction_count)
-    minimum = dict(zip(_FIELDS, counts))
+    minimum = dict(zip(FIELDS, counts))
 
     def stack(field):
         arrays = [np.asarray(getattr(p, field)) for p in polyhedra]
         size = max(minimum[field], *(len(x) for x in arrays))
         return np.stack([np.concatenate([x, np.repeat(x[-1:], size - len(x), 0)]) for x in arrays])
 
-    return Polyhedron(**{field: stack(field) for field in _FIELDS})
+    return Polyhedron(**{field: stack(field) for field in FIELDS})
 
 
 def translate_polyhedron(polyhedron: Polyhedron, offset) -> Polyhedron:
@@ -258,7 +165,7 @@ def translate_polyhedron(polyhedron: Polyhedron, offset) -> Polyhedron:
 
 def _check(p0: Array, p1: Array, polyhedron: Polyhedron) -> None:
     assert p0.shape == (3,) and p1.shape == (3,), f"p0, p1 must be (3,), got {p0.shape}, {p1.shape}"
-    v, e, c, n, u = (getattr(polyhedron, field) for field in _FIELDS)
+    v, e, c, n, u = (getattr(polyhedron, field) for field in FIELDS)
     assert v.ndim == 2 and v.shape[1] == 3, f"vertices must be (V, 3), got {v.shape}"
     assert e.ndim == 3 and e.shape[1:] == (2, 3), f"edges must be (E, 2, 3), got {e.shape}"
     assert c.ndim == 2 and c.shape[1] == 3, f"face_points must be (F, 3), got {c.shape}"

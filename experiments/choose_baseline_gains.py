@@ -10,7 +10,7 @@ collision-free with maximum tracking error ≤ 1e-3 of the arm's length.
 
 Prints the success of every grid point per family, and per method the best pair (ties: the one
 nearer the paper's d_s = 0.7, Δω = 10°); writes runs/choose_baseline_gains.json. The winners are
-what ``jaxposture.params.METHOD_DEFAULTS`` holds.
+what the baselines' ``Method.defaults`` (``jaxposture/methods.py``) hold.
 """
 
 import argparse

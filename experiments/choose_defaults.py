@@ -1,6 +1,6 @@
 """Choose the controller's default gains by measurement on a held test set of random scenes.
 
-The test set: every family of ``jaxposture.suite`` (clutter, corridor, crossing) with arms of
+The test set: every family of ``jaxposture.scenarios.families`` (clutter, corridor, crossing) with arms of
 7, 10 and 12 links about 20 units long, SCENES seeded scenes each, d_s = 0.7 and Δω = 10° (the
 paper's). Every combination of the candidate gains below is rolled out on all of it, batched;
 success = collision-free with maximum tracking error ≤ 1e-3 of the arm's length.
@@ -8,7 +8,7 @@ success = collision-free with maximum tracking error ≤ 1e-3 of the arm's lengt
     python experiments/choose_defaults.py [--scenes 48] [--steps 400]
 
 Prints one row per candidate (success per family and overall) and the winner, and writes
-runs/choose_defaults.json. The README's "How the defaults were chosen" quotes its output.
+runs/choose_defaults.json. docs/methods.md, "How the defaults were chosen", quotes its output.
 """
 
 import argparse

@@ -1,4 +1,4 @@
-"""Regenerate the README's comparisons: every method on held-out scenes of every family.
+"""Regenerate the comparisons of docs/comparison.md: every method on held-out scenes of every family.
 
     python experiments/compare_suite.py [--scenes 1000]                 # planar families
     python experiments/compare_suite.py --dimension 3 [--scenes 300]    # 3-D families

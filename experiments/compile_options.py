@@ -2,7 +2,7 @@
 
     python experiments/compile_options.py [--rounds 2]
 
-The reason for ``jaxposture/compiling.py``. Each program is compiled with both settings, the
+The reason for ``jaxposture/core/compiling.py``. Each program is compiled with both settings, the
 settings interleaved, ``--rounds`` times each (per-program ``compiler_options``, so both run in
 this one process), then run alternately; prints the process CPU seconds of XLA's compile (the
 best round), the median wall time of a run, and their ratios elemental / default.
@@ -42,7 +42,7 @@ def programs():
     scene, params = config.build_scene(scenario), config.build_params(scenario)
     short = dataclasses.replace(scene, targets=scene.targets[:101])
     for size in (64, 1024, 4096):
-        thetas = bench._batched_scene(short, size).theta0
+        thetas = bench.batched_scene(short, size).theta0
         many = jax.vmap(lambda th: rollout(dataclasses.replace(short, theta0=th), params, keep_trajectory=False)[0])
         out.append((f"fig5_static: {size} arms x 100 steps", many, (thetas,), 20 if size < 4096 else 8))
     family = suite.stack_scenes(suite.make_family("clutter", 64, num_links=10, steps=200))

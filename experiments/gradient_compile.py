@@ -43,7 +43,7 @@ from jaxposture.planar import geometry
 
 H = jnp.asarray(jax.random.normal(jax.random.PRNGKey(0), (12, 2)))
 V = jnp.asarray(jax.random.normal(jax.random.PRNGKey(1), (8, 6, 2)))
-for name in ("signed_distance", "_turning_terms"):
+for name in ("signed_distance", "turning_terms"):
     fn = getattr(geometry, name)
 
     def total(H, V, fn=fn):

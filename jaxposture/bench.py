@@ -24,7 +24,7 @@ from .step import posture_step
 DEFAULT_BATCHES = (1, 64, 1024, 4096, 16384)
 
 
-def _batched_scene(scene: Scene, batch: int, seed: int = 0) -> Scene:
+def batched_scene(scene: Scene, batch: int, seed: int = 0) -> Scene:
     """``batch`` copies of the scene with slightly different start angles (random starts)."""
     noise = np.random.default_rng(seed).normal(scale=1e-3, size=(batch,) + scene.theta0.shape)
     theta0 = jnp.asarray(np.asarray(scene.theta0)[None] + noise, scene.theta0.dtype)
@@ -47,7 +47,7 @@ def _time(fn: Callable[[], Any], repeats: int) -> float:
 def throughput(scenario: Scenario, batch: int, steps: int, method: str = "posture", repeats: int = 3) -> dict:
     """Arm-steps per second of a metrics-only batched rollout, and its compile time."""
     scenario = dataclasses.replace(scenario, steps=steps)
-    scene = _batched_scene(scenarios.build_scene(scenario), batch)
+    scene = batched_scene(scenarios.build_scene(scenario), batch)
     params = scenarios.build_params(scenario)
     fn = compiled_rollout(method, False, _SCENE_AXES, None)
     mesh = device_mesh()
@@ -94,7 +94,7 @@ def python_loop(scenario: Scenario, arms: int, steps: int) -> dict:
                            scene.targets[k], scene.targets[k + 1], params)
         return theta, arms.clearance(arm, theta, obstacles.at((k + 1) * scene.dt), obstacles.active)
 
-    thetas = _batched_scene(scene, arms).theta0
+    thetas = batched_scene(scene, arms).theta0
     jax.block_until_ready(step(thetas[0], 0))
     start = time.perf_counter()
     for a in range(arms):

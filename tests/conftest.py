@@ -3,7 +3,7 @@
 float64 is enabled so that oracles can be matched tightly; tests that check
 float32 behaviour cast their inputs explicitly and state a float32 tolerance.
 
-The suite compiles as the package compiles its own programs (``jaxposture/compiling.py``): with
+The suite compiles as the package compiles its own programs (``jaxposture/core/compiling.py``): with
 XLA:CPU's elemental emitters, set for every test process through ``XLA_FLAGS`` by the controlling
 process, where the installed XLA knows the flag. ``JAXPOSTURE_XLA_EMITTERS=default python -m
 pytest`` runs the whole suite under XLA's defaults instead (what your own ``jax.jit`` gets); the

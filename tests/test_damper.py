@@ -12,7 +12,7 @@ import pytest
 
 import jaxposture as jp
 from jaxposture import config
-from jaxposture.core import qp
+from jaxposture.core import qp as qp_solver
 from jaxposture.core.linalg import null_space_part
 from jaxposture.planar import damper
 from jaxposture.rollout import rollout
@@ -89,7 +89,7 @@ def test_solve_qp_matches_an_active_set_enumeration():
     rng = np.random.default_rng(0)
     problems = [_random_qp(rng) for _ in range(24)]
     stacked = [np.stack(parts) for parts in zip(*problems)]
-    solve = jax.jit(jax.vmap(lambda *qp: qp.solve_qp(*qp, iterations=3000)))
+    solve = jax.jit(jax.vmap(lambda *qp: qp_solver.solve_qp(*qp, iterations=3000)))
     x = np.asarray(solve(*stacked))
     for (P, q, A, lower, upper, box_lower, box_upper), got in zip(problems, x):
         finite = np.isfinite(lower)
@@ -101,7 +101,7 @@ def test_solve_qp_matches_an_active_set_enumeration():
 
 def test_soft_rows_are_an_exact_l1_penalty():
     # One variable, target 1, soft row x ≤ 0 at price μ: x* = max(1 - μ, 0), exactly 0 once μ ≥ 1.
-    solve = jax.jit(lambda mu: qp.solve_qp(
+    solve = jax.jit(lambda mu: qp_solver.solve_qp(
         jnp.eye(1), -jnp.ones(1), jnp.ones((1, 1)), jnp.full(1, -jnp.inf), jnp.zeros(1),
         jnp.full(1, -10.0), jnp.full(1, 10.0), penalty=mu[None], iterations=500))
     for mu in [0.25, 0.5, 2.0]:
@@ -139,7 +139,7 @@ def test_damper_holds_and_tracking_is_kept_where_the_pseudoinverse_step_violates
     np.testing.assert_allclose(method, z, atol=1e-12)
 
 
-_long_solve = jax.jit(lambda *qp: qp.solve_qp(*qp, iterations=50 * qp.DamperSettings().iterations))
+_long_solve = jax.jit(lambda *qp: qp_solver.solve_qp(*qp, iterations=50 * qp_solver.DamperSettings().iterations))
 
 
 def test_default_iterations_solve_a_damper_qp_to_tolerance():

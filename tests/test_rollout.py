@@ -127,7 +127,7 @@ def test_z_norm_has_a_finite_gradient_at_zero():
     """z is exactly 0 whenever no obstacle is near, so ‖z‖ must not give a NaN gradient there."""
     import importlib
 
-    norm = importlib.import_module("jaxposture.rollout")._norm
+    norm = importlib.import_module("jaxposture.core.numerics").safe_norm
     g = jax.grad(norm)(jnp.zeros(4))
     assert np.all(np.isfinite(g)) and np.all(g == 0)
     x = jnp.array([3.0, 4.0])

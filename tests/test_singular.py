@@ -26,7 +26,7 @@ import pytest
 import shapely
 
 import jaxposture as jp
-from jaxposture import cli, config, tune
+from jaxposture import cli, config, scenarios, tune
 
 F64 = jnp.float64
 LENGTHS = np.array([1.0, 0.75, 0.75, 0.5, 0.5, 0.5])  # dyadic: Σl = 4 and straight tips are exact
@@ -304,7 +304,7 @@ def test_cli_summary_names_the_step_from_which_the_target_is_out_of_reach(tmp_pa
     expected = _first_beyond(beyond.targets(), REACH)
     assert expected > 0 and np.min(np.abs(radii - REACH)) > 1e-3  # float32 cannot move the step
     for scenario, flagged in ((beyond, True), (valid, False)):
-        monkeypatch.setattr(config, "load", lambda path, s=scenario: s)
+        monkeypatch.setattr(scenarios, "load", lambda path, s=scenario: s)
         out = tmp_path / ("beyond" if flagged else "within")
         code, stdout, stderr = _run_cli("run", "reach.toml", "--out", out, "--no-figures", "--method", "pseudoinverse")
         assert code == 0, stderr

@@ -96,7 +96,7 @@ def test_gradient_finite_at_contact(gap):
     assert float(c0) == pytest.approx(gap, abs=1e-9)  # the link really touches / penetrates
     value, grad = _value_and_grad(tune.to_raw(base), scenes, base, base.safe_distance)
     assert np.isfinite(float(value))
-    assert all(np.isfinite(float(g)) for g in grad)
+    assert all(np.isfinite(float(g)) for g in jax.tree.leaves(grad))
 
 
 def test_run_tune_writes_outputs(tmp_path):

@@ -13,14 +13,12 @@ import dataclasses
 import time
 
 import jax
-import jax.numpy as jnp
 import numpy as np
-
 from _common import ROOT
 
 from jaxposture import batch, bench, config, tune
-from jaxposture.scenarios import families as suite
 from jaxposture.rollout import rollout
+from jaxposture.scenarios import families as suite
 
 SETTINGS = {"default": {"xla_cpu_use_fusion_emitters": True}, "elemental": {"xla_cpu_use_fusion_emitters": False}}
 
@@ -72,7 +70,7 @@ def compile_timed(fn, args, options, round_):
 def run_times(executables, args, runs):
     """Median wall seconds of each executable, their runs interleaved (the machine drifts)."""
     times = {name: [] for name in executables}
-    for name, compiled in executables.items():
+    for compiled in executables.values():
         jax.block_until_ready(compiled(*args))
     for _ in range(runs):
         for name, compiled in executables.items():
@@ -100,11 +98,16 @@ def main():
         run_ms = {s: 1e3 * t for s, t in run_times(executables, fn_args, runs).items()}
         for s in SETTINGS:
             totals[s] += compile_s[s]
-        print(f"{name:46s} {compile_s['default']:9.2f} {compile_s['elemental']:9.2f} "
-              f"{compile_s['elemental'] / compile_s['default']:6.2f} {run_ms['default']:9.2f} "
-              f"{run_ms['elemental']:9.2f} {run_ms['elemental'] / run_ms['default']:6.2f}", flush=True)
-    print(f"{'all of them':46s} {totals['default']:9.2f} {totals['elemental']:9.2f} "
-          f"{totals['elemental'] / totals['default']:6.2f}")
+        print(
+            f"{name:46s} {compile_s['default']:9.2f} {compile_s['elemental']:9.2f} "
+            f"{compile_s['elemental'] / compile_s['default']:6.2f} {run_ms['default']:9.2f} "
+            f"{run_ms['elemental']:9.2f} {run_ms['elemental'] / run_ms['default']:6.2f}",
+            flush=True,
+        )
+    print(
+        f"{'all of them':46s} {totals['default']:9.2f} {totals['elemental']:9.2f} "
+        f"{totals['elemental'] / totals['default']:6.2f}"
+    )
 
 
 if __name__ == "__main__":

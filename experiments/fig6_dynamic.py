@@ -1,6 +1,6 @@
 """Regenerate figures/fig6_dynamic_*.png and figures/fig6_dynamic.gif from configs/fig6_dynamic.toml.
 
-    python experiments/fig6_dynamic.py
+python experiments/fig6_dynamic.py
 """
 
 from _common import ROOT, run_and_collect
@@ -9,5 +9,9 @@ out = ROOT / "runs" / "fig6_dynamic"
 run_and_collect(
     ["run", str(ROOT / "configs" / "fig6_dynamic.toml"), "--out", str(out)],
     out,
-    {"snapshots.png": "fig6_dynamic_snapshots.png", "metrics.png": "fig6_dynamic_metrics.png", "episode.gif": "fig6_dynamic.gif"},
+    {
+        "snapshots.png": "fig6_dynamic_snapshots.png",
+        "metrics.png": "fig6_dynamic_metrics.png",
+        "episode.gif": "fig6_dynamic.gif",
+    },
 )

@@ -13,7 +13,6 @@ import time
 
 import jax
 import jax.numpy as jnp
-
 from _common import ROOT
 
 from jaxposture import batch, config, tune
@@ -56,8 +55,9 @@ for name in ("signed_distance", "turning_terms"):
 # And what the derivatives cost when run: one tuning loss + gradient on 8 suite scenes x 100 steps.
 from jaxposture.scenarios import families as suite
 
-batch8 = tune.truncate(suite.stack_scenes(suite.make_family("clutter", 8, seed=0, num_links=11, steps=200),
-                                          jnp.float64), 100)
+batch8 = tune.truncate(
+    suite.stack_scenes(suite.make_family("clutter", 8, seed=0, num_links=11, steps=200), jnp.float64), 100
+)
 run = tune.loss_and_grad.lower(tune.to_raw(params), batch8, params, jnp.asarray(0.7)).compile()
 jax.block_until_ready(run(tune.to_raw(params), batch8, params, jnp.asarray(0.7)))
 best = float("inf")

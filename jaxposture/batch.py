@@ -80,8 +80,14 @@ def grid(params: ControllerParams, **values: Any) -> ControllerParams:
 
     out = {name: column(name, getattr(params, name)) for name in shared}
     if settings is not None:
-        out["settings"] = replace(settings, **{f.name: column(f.name, getattr(settings, f.name))
-                                               for f in dataclasses.fields(settings) if not f.metadata.get("static")})
+        out["settings"] = replace(
+            settings,
+            **{
+                f.name: column(f.name, getattr(settings, f.name))
+                for f in dataclasses.fields(settings)
+                if not f.metadata.get("static")
+            },
+        )
     return ControllerParams(**out)
 
 
@@ -129,7 +135,9 @@ def _take(tree: Any, axes: Any, start: int, size: int, total: int) -> Any:
     index = np.minimum(np.arange(start, start + size), total - 1)
     return jax.tree.map(
         lambda ax, x: x if ax is None or x is None else jnp.asarray(x)[index],
-        _full_axes(axes, tree), tree, is_leaf=_is_none,
+        _full_axes(axes, tree),
+        tree,
+        is_leaf=_is_none,
     )
 
 
@@ -198,7 +206,7 @@ def batch_rollout(
         p = place(_take(params, params_axes, start, chunk, total), params_axes, mesh)
         out = _gather(fn(s, p))
         keep = min(chunk, total - start)
-        parts.append(jax.tree.map(lambda x: x[:keep], out))
+        parts.append(jax.tree.map(lambda x, keep=keep: x[:keep], out))
         if progress is not None:
             progress(start + keep, total)
     summary = jax.tree.map(lambda *xs: np.concatenate(xs), *[p[0] for p in parts])

@@ -56,8 +56,13 @@ def throughput(scenario: Scenario, batch: int, steps: int, method: str = "postur
     compiled = fn.lower(scene, params).compile()
     compile_s = time.perf_counter() - start
     seconds = _time(lambda: compiled(scene, params), repeats)
-    return {"batch": batch, "steps": steps, "seconds": seconds, "compile_s": compile_s,
-            "arm_steps_per_s": batch * steps / seconds}
+    return {
+        "batch": batch,
+        "steps": steps,
+        "seconds": seconds,
+        "compile_s": compile_s,
+        "arm_steps_per_s": batch * steps / seconds,
+    }
 
 
 def step_latency(scenario: Scenario, calls: int = 2000) -> dict:
@@ -78,7 +83,10 @@ def step_latency(scenario: Scenario, calls: int = 2000) -> dict:
         times[i] = time.perf_counter() - start
         if k == len(targets) - 2:
             theta = scene.theta0
-    return {"step_latency_us": float(np.median(times) * 1e6), "step_latency_p90_us": float(np.percentile(times, 90) * 1e6)}
+    return {
+        "step_latency_us": float(np.median(times) * 1e6),
+        "step_latency_p90_us": float(np.percentile(times, 90) * 1e6),
+    }
 
 
 def python_loop(scenario: Scenario, arms: int, steps: int) -> dict:
@@ -90,8 +98,9 @@ def python_loop(scenario: Scenario, arms: int, steps: int) -> dict:
 
     @compiling.jit
     def step(theta, k):
-        theta, _ = posture_step(arm, obstacles.at(k * scene.dt), obstacles.active, theta,
-                           scene.targets[k], scene.targets[k + 1], params)
+        theta, _ = posture_step(
+            arm, obstacles.at(k * scene.dt), obstacles.active, theta, scene.targets[k], scene.targets[k + 1], params
+        )
         return theta, arms.clearance(arm, theta, obstacles.at((k + 1) * scene.dt), obstacles.active)
 
     thetas = batched_scene(scene, arms).theta0

@@ -57,10 +57,10 @@ def compare(
     """
     rows, success = [], {}
     for family in families:
-        dimension = 3 if family in suite.SPATIAL_FAMILIES else 2
+        dimension = suite.dimension_of(family)
         family_methods = registry.names(dimension) if methods is None else methods
         family_scenes = suite.make_family(family, scenes, seed=seed, num_links=num_links, steps=steps)
-        stacked = suite.stack_scenes(family_scenes)
+        stacked = scenarios.stack_scenes(family_scenes)
         reach = np.array([s.reach for s in family_scenes])
         success[family] = {}
         for method in family_methods:
@@ -70,28 +70,40 @@ def compare(
             free = np.asarray(summary.first_contact_step) < 0
             ok = free & (np.asarray(summary.max_tracking_error) <= 1e-3 * reach)
             success[family][method] = ok
-            rows.append({
-                "family": family, "method": method, "scenes": scenes, "steps": steps,
-                "success": float(ok.mean()), "collision_free": float(free.mean()),
-                "mean_min_clearance": float(np.mean(summary.min_clearance)),
-                "rms_tracking_error": float(np.sqrt(np.mean(np.asarray(trajectory.tracking_error, np.float64) ** 2))),
-                "median_max_tracking_error": float(np.median(summary.max_tracking_error)),
-                "mean_joint_speed": float(np.mean(trajectory.joint_speed)),
-                "compile_s": compile_s,
-                "us_per_arm_step": run_s / (scenes * steps) * 1e6,
-            })
+            rows.append(
+                {
+                    "family": family,
+                    "method": method,
+                    "scenes": scenes,
+                    "steps": steps,
+                    "success": float(ok.mean()),
+                    "collision_free": float(free.mean()),
+                    "mean_min_clearance": float(np.mean(summary.min_clearance)),
+                    "rms_tracking_error": float(
+                        np.sqrt(np.mean(np.asarray(trajectory.tracking_error, np.float64) ** 2))
+                    ),
+                    "median_max_tracking_error": float(np.median(summary.max_tracking_error)),
+                    "mean_joint_speed": float(np.mean(trajectory.joint_speed)),
+                    "compile_s": compile_s,
+                    "us_per_arm_step": run_s / (scenes * steps) * 1e6,
+                }
+            )
     return rows, success
 
 
 def markdown(rows: list[dict]) -> str:
     """The rows as a Markdown table, one line per (family, method)."""
-    lines = ["| family | method | success | collision-free | mean min clearance | RMS tracking error | "
-             "median max tracking error | mean joint speed [rad/s] | µs / arm-step |",
-             "|---|---|---|---|---|---|---|---|---|"]
+    lines = [
+        "| family | method | success | collision-free | mean min clearance | RMS tracking error | "
+        "median max tracking error | mean joint speed [rad/s] | µs / arm-step |",
+        "|---|---|---|---|---|---|---|---|---|",
+    ]
     for r in rows:
-        lines.append(f"| {r['family']} | {r['method']} | {r['success']:.3f} | {r['collision_free']:.3f} | "
-                     f"{r['mean_min_clearance']:.3f} | {r['rms_tracking_error']:.2e} | "
-                     f"{r['median_max_tracking_error']:.2e} | {r['mean_joint_speed']:.3f} | {r['us_per_arm_step']:.2f} |")
+        lines.append(
+            f"| {r['family']} | {r['method']} | {r['success']:.3f} | {r['collision_free']:.3f} | "
+            f"{r['mean_min_clearance']:.3f} | {r['rms_tracking_error']:.2e} | "
+            f"{r['median_max_tracking_error']:.2e} | {r['mean_joint_speed']:.3f} | {r['us_per_arm_step']:.2f} |"
+        )
     return "\n".join(lines) + "\n"
 
 

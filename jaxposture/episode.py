@@ -57,7 +57,9 @@ def simulate(scenario: Scenario) -> RunResult:
         "steps": scenario.steps,
         "wall_time_s": wall,
         "max_joint_speed": float(summary.max_joint_speed),
-        "first_unreachable_step": None if int(summary.first_unreachable_step) < 0 else int(summary.first_unreachable_step),
+        "first_unreachable_step": None
+        if int(summary.first_unreachable_step) < 0
+        else int(summary.first_unreachable_step),
         "arm_length": scenario.reach,
         **scenario.controller,
         "link_lengths": scenario.lengths.tolist(),

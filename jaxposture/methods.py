@@ -56,7 +56,9 @@ class Method:
             raise ValueError("a Method needs a z function for planar or spatial arms (or both)")
         unknown = set(self.defaults) - set(DEFAULTS)
         if unknown:
-            raise ValueError(f"Method.defaults: unknown controller parameter(s) {sorted(unknown)} (valid: {sorted(DEFAULTS)})")
+            raise ValueError(
+                f"Method.defaults: unknown controller parameter(s) {sorted(unknown)} (valid: {sorted(DEFAULTS)})"
+            )
         if self.settings is not None and not dataclasses.is_dataclass(self.settings):
             raise TypeError("Method.settings must be a pytree dataclass instance (jaxposture.core.pytree) or None")
         object.__setattr__(self, "defaults", types.MappingProxyType(dict(self.defaults)))
@@ -169,18 +171,40 @@ def _zero_velocity(arm, theta, obstacles, active, end_effector_motion, params):
     return jnp.zeros_like(theta)
 
 
-register("posture", Method(planar.posture_velocity, spatial.posture_velocity,
-                           description="the paper: a desired posture built link by link (Eqs. 4–25)"))
+register(
+    "posture",
+    Method(
+        planar.posture_velocity,
+        spatial.posture_velocity,
+        description="the paper: a desired posture built link by link (Eqs. 4–25)",
+    ),
+)
 register("pseudoinverse", Method(_zero_velocity, _zero_velocity, description="z = 0: tracking only, no avoidance"))
-register("potential-field", Method(
-    planar.potential_field_velocity, spatial.potential_field_velocity,
-    defaults={"safe_distance": 0.4, "rotation_step": math.radians(1.25)},
-    description="gradient projection of a repulsive potential (Khatib, ref. 14)"))
-register("maciejewski-klein", Method(
-    planar.maciejewski_klein_velocity, spatial.maciejewski_klein_velocity,
-    defaults={"safe_distance": 1.4, "rotation_step": math.radians(10.0)},
-    description="the closest point's escape velocity, second priority (ref. 21)"))
-register("velocity-damper", Method(
-    planar.velocity_damper_velocity, spatial.velocity_damper_velocity, settings=DamperSettings(),
-    bounds={"stop_fraction": (0.0, 1.0)},
-    description="a QP per step bounding each link's approach speed (Faverjon–Tournassoud, NEO)"))
+register(
+    "potential-field",
+    Method(
+        planar.potential_field_velocity,
+        spatial.potential_field_velocity,
+        defaults={"safe_distance": 0.4, "rotation_step": math.radians(1.25)},
+        description="gradient projection of a repulsive potential (Khatib, ref. 14)",
+    ),
+)
+register(
+    "maciejewski-klein",
+    Method(
+        planar.maciejewski_klein_velocity,
+        spatial.maciejewski_klein_velocity,
+        defaults={"safe_distance": 1.4, "rotation_step": math.radians(10.0)},
+        description="the closest point's escape velocity, second priority (ref. 21)",
+    ),
+)
+register(
+    "velocity-damper",
+    Method(
+        planar.velocity_damper_velocity,
+        spatial.velocity_damper_velocity,
+        settings=DamperSettings(),
+        bounds={"stop_fraction": (0.0, 1.0)},
+        description="a QP per step bounding each link's approach speed (Faverjon–Tournassoud, NEO)",
+    ),
+)

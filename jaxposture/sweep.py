@@ -26,7 +26,7 @@ SWEEPABLE: dict[str, tuple[str, Callable[[float], float]]] = {
 
 
 def parse_range(text: str, name: str) -> np.ndarray:
-    """"START:STOP:NUM" (inclusive, like numpy.linspace) or a single value → (NUM,) values."""
+    """ "START:STOP:NUM" (inclusive, like numpy.linspace) or a single value → (NUM,) values."""
     parts = text.split(":")
     try:
         if len(parts) == 1:
@@ -38,7 +38,9 @@ def parse_range(text: str, name: str) -> np.ndarray:
             return np.linspace(start, stop, num)
     except ValueError:
         pass
-    raise ConfigError(f"--{name.replace('_', '-')}: expected START:STOP:NUM (e.g. 0.2:1.0:9) or one number, got {text!r}")
+    raise ConfigError(
+        f"--{name.replace('_', '-')}: expected START:STOP:NUM (e.g. 0.2:1.0:9) or one number, got {text!r}"
+    )
 
 
 def sweepable_names(method: str) -> tuple[str, ...]:

@@ -39,8 +39,7 @@ from .core import compiling
 from .core.params import ControllerParams
 from .core.pytree import replace
 from .rollout import advance
-from .scenarios import ConfigError, Scenario
-from .scenarios.families import stack_scenes
+from .scenarios import ConfigError, Scenario, stack_scenes
 from .scene import Scene
 
 TUNED = ("safe_distance", "rotation_step", "null_space_gain", "tracking_gain", "damping")
@@ -131,7 +130,10 @@ def from_raw(raw: Raw, base: ControllerParams, bounds: dict | None = None) -> Co
 
 
 def episode_loss(
-    scene: Scene, params: ControllerParams, target_distance: jax.Array, weights: Weights = Weights(),
+    scene: Scene,
+    params: ControllerParams,
+    target_distance: jax.Array,
+    weights: Weights = Weights(),
     method: str = "posture",
 ) -> jax.Array:
     """() the loss of one episode (module docstring); target_distance is d* [length]."""
@@ -160,8 +162,12 @@ def episode_loss(
 
 
 def loss(
-    raw: Raw, scenes: Scene, base: ControllerParams, target_distance: jax.Array,
-    weights: Weights = Weights(), method: str = "posture",
+    raw: Raw,
+    scenes: Scene,
+    base: ControllerParams,
+    target_distance: jax.Array,
+    weights: Weights = Weights(),
+    method: str = "posture",
 ) -> jax.Array:
     """() mean :func:`episode_loss` over ``scenes`` (leading batch axis), params from ``raw``."""
     params = from_raw(raw, base, methods.get(method).bounds)
@@ -209,8 +215,12 @@ def optimizer(name: str, learning_rate: float) -> optax.GradientTransformation:
 
 
 def tune(
-    scenes: Scene, base: ControllerParams, iterations: int, opt: optax.GradientTransformation,
-    weights: Weights = Weights(), method: str = "posture",
+    scenes: Scene,
+    base: ControllerParams,
+    iterations: int,
+    opt: optax.GradientTransformation,
+    weights: Weights = Weights(),
+    method: str = "posture",
     progress: Callable[[int, float, dict[str, float]], None] | None = None,
 ) -> TuneResult:
     """``iterations`` optimiser steps on :func:`loss` over ``scenes`` from ``base``.

@@ -14,6 +14,8 @@ def quadrilaterals(scenario):
     polygons = []
     for p in scenario.obstacles:
         v = p.vertices
-        keep = sorted({int(np.argmin(v[:, 0])), int(np.argmax(v[:, 0])), int(np.argmin(v[:, 1])), int(np.argmax(v[:, 1]))})
+        keep = sorted(
+            {int(np.argmin(v[:, 0])), int(np.argmax(v[:, 0])), int(np.argmin(v[:, 1])), int(np.argmax(v[:, 1]))}
+        )
         polygons.append(config.Polygon(v[keep], p.velocity) if len(v) > 4 and len(keep) >= 3 else p)
     return dataclasses.replace(scenario, obstacles=tuple(polygons))

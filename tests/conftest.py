@@ -46,14 +46,21 @@ def _use_the_package_emitters(config):
     flags = f"{flags} {compiling.XLA_FLAG}".strip()
     probe = [sys.executable, "-c", "import jax; jax.numpy.zeros(1).block_until_ready()"]
     try:
-        known = subprocess.run(probe, env={**os.environ, "XLA_FLAGS": flags}, capture_output=True, timeout=120).returncode == 0
+        known = (
+            subprocess.run(probe, env={**os.environ, "XLA_FLAGS": flags}, capture_output=True, timeout=120).returncode
+            == 0
+        )
     except subprocess.TimeoutExpired:
         known = False
     if known:
         os.environ["XLA_FLAGS"] = flags
     else:
-        config.issue_config_time_warning(pytest.PytestConfigWarning(
-            f"XLA refused {compiling.XLA_FLAG}: the suite runs under XLA's default emitters"), stacklevel=2)
+        config.issue_config_time_warning(
+            pytest.PytestConfigWarning(
+                f"XLA refused {compiling.XLA_FLAG}: the suite runs under XLA's default emitters"
+            ),
+            stacklevel=2,
+        )
 
 
 def pytest_configure(config):
@@ -90,11 +97,28 @@ _GROUPS = {
 # Rough seconds per file on a 2-core machine (measured with both workers busy); groups are queued
 # longest first. Unlisted files count 5.
 _COST = {
-    "test_spatial_scenes.py": 60, "test_geometry.py": 54, "test_properties.py": 40, "test_baselines3d.py": 36,
-    "test_baselines.py": 33, "test_damper.py": 30, "test_readme.py": 28, "test_batch.py": 27, "test_rollout.py": 26,
-    "test_geometry3d.py": 24, "test_compare.py": 21, "test_suite3d.py": 19, "test_posture3d.py": 19,
-    "test_derivatives.py": 18, "test_speed_paths.py": 22, "test_singular.py": 13, "test_joint_limits.py": 13,
-    "test_posture.py": 12, "test_scenes.py": 12, "test_tune.py": 12, "test_cli.py": 9, "test_fast_paths.py": 9,
+    "test_spatial_scenes.py": 60,
+    "test_geometry.py": 54,
+    "test_properties.py": 40,
+    "test_baselines3d.py": 36,
+    "test_baselines.py": 33,
+    "test_damper.py": 30,
+    "test_readme.py": 28,
+    "test_batch.py": 27,
+    "test_rollout.py": 26,
+    "test_geometry3d.py": 24,
+    "test_compare.py": 21,
+    "test_suite3d.py": 19,
+    "test_posture3d.py": 19,
+    "test_derivatives.py": 18,
+    "test_speed_paths.py": 22,
+    "test_singular.py": 13,
+    "test_joint_limits.py": 13,
+    "test_posture.py": 12,
+    "test_scenes.py": 12,
+    "test_tune.py": 12,
+    "test_cli.py": 9,
+    "test_fast_paths.py": 9,
     "test_kinematics.py": 9,
 }
 

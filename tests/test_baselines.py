@@ -6,12 +6,11 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 import pytest
+from _shapes import quadrilaterals
 
 import jaxposture as jp
 from jaxposture import batch, config
 from jaxposture.scenarios import families as suite
-
-from _shapes import quadrilaterals
 
 _run = jax.jit(jp.rollout, static_argnames=("method", "keep_trajectory"))
 
@@ -52,6 +51,8 @@ def test_baseline_gradients_are_finite_at_contact(method):
     poly = corner[None, :] + jnp.array([[-0.3, 0.0], [0.3, 0.0], [0.3, 0.5], [-0.3, 0.5]])
     params = jp.controller_params(jnp.float64)
     fn = jp.METHODS[method]
-    g = jax.jit(jax.grad(lambda th: jnp.sum(fn(arm, th, poly[None], jnp.array([True]), jnp.zeros(2), params) ** 2)))(theta)
+    g = jax.jit(jax.grad(lambda th: jnp.sum(fn(arm, th, poly[None], jnp.array([True]), jnp.zeros(2), params) ** 2)))(
+        theta
+    )
     assert np.all(np.isfinite(g))
     assert method in jp.METHODS

@@ -12,13 +12,14 @@ import pytest
 
 import jaxposture as jp
 from jaxposture import controller_params
+from jaxposture.core.linalg import pseudoinverse
 from jaxposture.core.qp import DamperSettings
 from jaxposture.spatial import baselines as baselines3d
 from jaxposture.spatial import damper as damper3d
-from jaxposture.spatial.obstacles import clearance as spatial_clearance
-from jaxposture.core.linalg import pseudoinverse
-from jaxposture.spatial.geometry import escape_terms as escape_terms3d, pad_polyhedra, prepare_polyhedron
+from jaxposture.spatial.geometry import escape_terms as escape_terms3d
+from jaxposture.spatial.geometry import pad_polyhedra, prepare_polyhedron
 from jaxposture.spatial.kinematics import SpatialArm, jacobian, joint_positions
+from jaxposture.spatial.obstacles import clearance as spatial_clearance
 
 LENGTHS = jnp.array([2.0, 1.8, 1.6, 1.4, 1.2, 1.0])
 THETA = jnp.radians(jnp.array([[10.0, 30.0], [20.0, 15.0], [-15.0, 20.0], [30.0, 10.0], [0.0, 15.0], [-20.0, 10.0]]))
@@ -87,8 +88,9 @@ def test_maciejewski_klein_moves_the_closest_point_at_its_escape_velocity(scene)
     # z from the step's program (shared with the one-step test): it is maciejewski_klein_velocity
     # at ẋ_e = info.end_effector_motion, here (next - target) + k_t (target - x_e) ≈ (0.01, -0.02, 0.005).
     H, J, J_pinv = map(np.asarray, kinematics(THETA, params))  # host arithmetic from here: no op compiles
-    _, info = step(ARM, obstacles, active, THETA, H[-1], H[-1] + np.array([0.01, -0.02, 0.005]), params,
-                   method="maciejewski-klein")
+    _, info = step(
+        ARM, obstacles, active, THETA, H[-1], H[-1] + np.array([0.01, -0.02, 0.005]), params, method="maciejewski-klein"
+    )
     motion, z = np.asarray(info.end_effector_motion), np.asarray(info.z).reshape(-1)
     np.testing.assert_allclose(motion, [0.01, -0.02, 0.005], atol=1e-12)
     dtheta = J_pinv @ motion + (z - J_pinv @ (J @ z))
@@ -118,8 +120,9 @@ def test_velocity_damper_rows_hold_on_the_solved_step(scene):
         rows, upper = damper3d.damper_rows(ARM, theta, obstacles, active, params)
         normal = baselines3d.pair_terms(ARM, theta, obstacles, active)[3]
         motion = -0.003 * normal[3, 0]  # the end-effector moves the way link 4 would approach the cube
-        z = damper3d.velocity_damper_velocity(ARM, theta, obstacles, active, motion, params,
-                                            settings=DamperSettings(iterations=200))
+        z = damper3d.velocity_damper_velocity(
+            ARM, theta, obstacles, active, motion, params, settings=DamperSettings(iterations=200)
+        )
         return rows, upper, motion, z
 
     rows, upper, motion, z = map(np.asarray, solved(THETA, obstacles, active, params))
@@ -154,8 +157,9 @@ def test_gradients_are_finite_at_contact(method):
     active = jnp.array([True, True])
     params = controller_params(jnp.float64)
     fn = jp.METHODS[method].spatial
-    g = jax.jit(jax.grad(lambda th, p: jnp.sum(fn(ARM, th, obstacles, active, jnp.zeros(3), p) ** 2),
-                         argnums=(0, 1)))(THETA, params)
+    g = jax.jit(jax.grad(lambda th, p: jnp.sum(fn(ARM, th, obstacles, active, jnp.zeros(3), p) ** 2), argnums=(0, 1)))(
+        THETA, params
+    )
     assert all(np.all(np.isfinite(x)) for x in jax.tree.leaves(g))
 
 
@@ -163,6 +167,10 @@ def test_the_damper_settings_are_the_methods_own():
     """Both damper z functions read the settings the registry gives the method (one set for 2-D and 3-D)."""
     method = jp.METHODS["velocity-damper"]
     assert method.settings == DamperSettings() and method.traced_setting_names() == (
-        "stop_fraction", "rho", "tracking_penalty", "tracking_weight")
+        "stop_fraction",
+        "rho",
+        "tracking_penalty",
+        "tracking_weight",
+    )
     params = jp.methods.default_params("velocity-damper", jnp.float64)
     assert isinstance(params.settings, DamperSettings) and float(params.settings.stop_fraction) == 0.3

@@ -16,12 +16,11 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 import pytest
+from _shapes import quadrilaterals
 
 import jaxposture as jp
 from jaxposture import batch, config
 from jaxposture.scenarios import families as suite
-
-from _shapes import quadrilaterals
 
 _rollout = jax.jit(jp.rollout, static_argnames=("method", "keep_trajectory"))
 FIG6 = Path(jp.__file__).parent / "scenes" / "fig6_dynamic.toml"
@@ -48,7 +47,7 @@ def test_parameter_batch_equals_a_loop_and_chunks_equal_one_call(short):
     summary, traj = batch.batch_rollout(scene, g, keep_trajectory=True)
     chunked, _ = batch.batch_rollout(scene, g, chunk_size=4)  # 4 + a padded 2
     for i in range(6):
-        p = jax.tree.map(lambda x: x[i], g)
+        p = jax.tree.map(lambda x, i=i: x[i], g)
         single, single_traj = _rollout(scene, p)
         np.testing.assert_allclose(summary.min_clearance[i], single.min_clearance, atol=1e-9)
         np.testing.assert_allclose(traj.theta[i], single_traj.theta, atol=1e-9)
@@ -59,7 +58,9 @@ def test_parameter_batch_equals_a_loop_and_chunks_equal_one_call(short):
 def test_scene_batch_of_a_family_equals_a_loop(short):
     # Drawn at the shape of the short Fig. 6 scene (9 links, 2 polygons of ≤ 4 vertices, 60 steps),
     # so the loop runs the file's one single-rollout program.
-    scenes = [quadrilaterals(s) for s in suite.make_family("crossing", 3, num_links=9, num_obstacles=2, steps=short.steps)]
+    scenes = [
+        quadrilaterals(s) for s in suite.make_family("crossing", 3, num_links=9, num_obstacles=2, steps=short.steps)
+    ]
     stacked = suite.stack_scenes(scenes, jnp.float64)
     assert stacked.obstacles.vertices.shape[1:] == config.build_scene(short).obstacles.vertices.shape == (2, 4, 2)
     assert any(np.any(p.velocity != 0) for s in scenes for p in s.obstacles)  # some cross
@@ -96,7 +97,9 @@ def test_sharded_over_four_cpu_devices_equals_one_device(short):
     a subprocess, against this process's one device (the program that test compiled)."""
     flags = f"{os.environ.get('XLA_FLAGS', '')} --xla_force_host_platform_device_count=4".strip()  # keep conftest's
     env = {**os.environ, "XLA_FLAGS": flags, "JAX_PLATFORMS": "cpu"}
-    out = subprocess.run([sys.executable, "-c", SHARDED, str(FIG6)], env=env, capture_output=True, text=True, timeout=300)
+    out = subprocess.run(
+        [sys.executable, "-c", SHARDED, str(FIG6)], env=env, capture_output=True, text=True, timeout=300
+    )
     assert out.returncode == 0, out.stderr[-2000:]
     many = json.loads(out.stdout.strip().splitlines()[-1])
     scene, params = config.build_scene(short, jnp.float64), config.build_params(short, jnp.float64)

@@ -20,7 +20,6 @@ import shapely
 
 import jaxposture as jp
 from jaxposture import cli, config
-from jaxposture import episode
 from jaxposture.cli import run as cli_run
 
 FIG6 = Path(jp.__file__).parent / "scenes" / "fig6_dynamic.toml"
@@ -119,7 +118,9 @@ def test_npz_values_are_the_scenario(base_run, scenario):
     # Joints are the forward kinematics of theta (a NumPy recomputation).
     phi = np.cumsum(npz["theta"].astype(float), axis=1)
     links = scenario.lengths[None, :, None] * np.stack([np.cos(phi), np.sin(phi)], axis=-1)
-    joints = np.concatenate([np.broadcast_to(scenario.base, (STEPS + 1, 1, 2)), scenario.base + np.cumsum(links, axis=1)], axis=1)
+    joints = np.concatenate(
+        [np.broadcast_to(scenario.base, (STEPS + 1, 1, 2)), scenario.base + np.cumsum(links, axis=1)], axis=1
+    )
     np.testing.assert_allclose(npz["joints"], joints, atol=F32)
 
 
@@ -168,7 +169,7 @@ def test_contact_is_reported(tmp_path):
     # The static polygon moved onto the first link at the start (same shapes: no recompilation).
     text = fig6_copy(tmp_path).read_text()
     first = re.search(r"(?m)^vertices = .*$", text)
-    text = text[: first.start()] + "vertices = [[0.2, 0.5], [1.0, 0.5], [1.0, 1.0], [0.2, 1.0]]" + text[first.end():]
+    text = text[: first.start()] + "vertices = [[0.2, 0.5], [1.0, 0.5], [1.0, 1.0], [0.2, 1.0]]" + text[first.end() :]
     path = tmp_path / "contact.toml"
     path.write_text(text)
     code, stdout, stderr = run_cli("run", path, "--out", tmp_path / "out", "--no-figures")
@@ -187,8 +188,19 @@ def test_contact_is_reported(tmp_path):
 
 def test_method_and_parameter_overrides_reach_the_run(base_run, scene_file, tmp_path):
     out = tmp_path / "pinv"
-    code, _, stderr = run_cli("run", scene_file, "--out", out, "--no-figures", "--method", "pseudoinverse",
-                              "--safe-distance", "0.55", "--rotation-step", "7.5")
+    code, _, stderr = run_cli(
+        "run",
+        scene_file,
+        "--out",
+        out,
+        "--no-figures",
+        "--method",
+        "pseudoinverse",
+        "--safe-distance",
+        "0.55",
+        "--rotation-step",
+        "7.5",
+    )
     assert code == 0, stderr
     metrics = json.loads((out / "metrics.json").read_text())
     assert metrics["method"] == "pseudoinverse"
@@ -268,7 +280,12 @@ def _file(content: bytes):
 
 REFUSALS = [
     pytest.param(_scene_with("safe_distance", "safe_distanse"), [], "controller.safe_distanse", id="unknown-key"),
-    pytest.param(_scene_with("[10.0, 5.5], [4.0, 5.5]", "[7.0, 4.5], [10.0, 5.5], [4.0, 5.5]"), [], "obstacles[0].vertices", id="non-convex"),
+    pytest.param(
+        _scene_with("[10.0, 5.5], [4.0, 5.5]", "[7.0, 4.5], [10.0, 5.5], [4.0, 5.5]"),
+        [],
+        "obstacles[0].vertices",
+        id="non-convex",
+    ),
     pytest.param(_scene_with("dt = 0.01", "dt = -0.01"), [], "simulation.dt", id="negative-dt"),
     pytest.param(_file(b"[arm\nlengths = 3\n"), [], "not valid TOML", id="not-toml"),
     pytest.param(_file(b"\x89PNG\r\n\x1a\n\x00\x00"), [], "cannot be read", id="binary-file"),
@@ -277,7 +294,9 @@ REFUSALS = [
     pytest.param(lambda folder: FIG6, ["--method", "rrt"], "controller.method", id="unknown-method"),
     pytest.param(lambda folder: FIG6, ["--safe-distance", "nan"], "controller.safe_distance", id="nan-ds"),
     pytest.param(lambda folder: FIG6, ["--safe-distance", "-0.3"], "controller.safe_distance", id="negative-ds"),
-    pytest.param(lambda folder: FIG6, ["--rotation-step", "0"], "controller.rotation_step_deg", id="zero-rotation-step"),
+    pytest.param(
+        lambda folder: FIG6, ["--rotation-step", "0"], "controller.rotation_step_deg", id="zero-rotation-step"
+    ),
 ]
 
 
@@ -312,8 +331,13 @@ def test_module_entry_point_refuses_without_a_traceback(tmp_path):
     bad.write_text(FIG6.read_text().replace("[[obstacles]]", "[[obstacle]]", 1))
     out = tmp_path / "out"
     env = {**os.environ, "JAX_PLATFORMS": "cpu"}
-    done = subprocess.run([sys.executable, "-m", "jaxposture.cli", "run", str(bad), "--out", str(out)],
-                          capture_output=True, text=True, timeout=120, env=env)
+    done = subprocess.run(
+        [sys.executable, "-m", "jaxposture.cli", "run", str(bad), "--out", str(out)],
+        capture_output=True,
+        text=True,
+        timeout=120,
+        env=env,
+    )
     assert done.returncode == 2, done.stderr
     assert "Traceback" not in done.stderr
     assert done.stderr.splitlines() == [done.stderr.strip()] and done.stderr.startswith("jaxposture: error: obstacle:")

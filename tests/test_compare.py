@@ -7,8 +7,8 @@ import numpy as np
 import pytest
 
 from jaxposture import cli, compare, config
-from jaxposture.scenarios import families as suite
 from jaxposture.rollout import rollout
+from jaxposture.scenarios import families as suite
 
 _run = jax.jit(rollout, static_argnames=("method",))
 
@@ -25,8 +25,16 @@ def test_one_row_per_method_with_every_column(measured):
     rows, success = measured
     assert [r["method"] for r in rows] == list(METHODS)
     for r in rows:
-        assert {"success", "collision_free", "mean_min_clearance", "rms_tracking_error", "median_max_tracking_error",
-                "mean_joint_speed", "compile_s", "us_per_arm_step"} <= set(r)
+        assert {
+            "success",
+            "collision_free",
+            "mean_min_clearance",
+            "rms_tracking_error",
+            "median_max_tracking_error",
+            "mean_joint_speed",
+            "compile_s",
+            "us_per_arm_step",
+        } <= set(r)
         assert 0 <= r["success"] <= r["collision_free"] <= 1
         assert r["us_per_arm_step"] > 0 and r["mean_joint_speed"] >= 0
     assert set(success["clutter"]) == set(METHODS) and success["clutter"]["posture"].shape == (SCENES,)
@@ -46,15 +54,22 @@ def test_rows_are_what_single_rollouts_give(measured):
             speeds.append(np.asarray(trajectory.joint_speed))
             ok.append(int(summary.first_contact_step) < 0 and float(summary.max_tracking_error) <= 1e-3 * s.reach)
         assert row["mean_min_clearance"] == pytest.approx(np.mean(mins), rel=1e-4, abs=1e-5)
-        assert row["rms_tracking_error"] == pytest.approx(np.sqrt(np.mean(np.concatenate(errors) ** 2)), rel=1e-3, abs=1e-7)
+        assert row["rms_tracking_error"] == pytest.approx(
+            np.sqrt(np.mean(np.concatenate(errors) ** 2)), rel=1e-3, abs=1e-7
+        )
         assert row["mean_joint_speed"] == pytest.approx(np.mean(np.concatenate(speeds)), rel=1e-4, abs=1e-6)
         assert list(success["clutter"][row["method"]]) == ok
 
 
 def test_defeats_finds_a_scene_the_other_method_wins():
-    success = {"clutter": {"posture": np.array([True, False, False]), "a": np.array([False, False, True]),
-                           "b": np.array([True, True, False])},
-               "corridor": {"posture": np.array([True, True]), "a": np.array([False, True])}}
+    success = {
+        "clutter": {
+            "posture": np.array([True, False, False]),
+            "a": np.array([False, False, True]),
+            "b": np.array([True, True, False]),
+        },
+        "corridor": {"posture": np.array([True, True]), "a": np.array([False, True])},
+    }
     found = compare.defeats(success)
     assert found["clutter"] == (1, "b")  # b has the higher success rate, and wins scene 1
     assert found["corridor"] is None
@@ -68,8 +83,25 @@ def test_markdown_has_a_line_per_row(measured):
 
 def test_cli_writes_table_json_and_figure(tmp_path, capsys):
     out = tmp_path / "cmp"
-    code = cli.main(["compare", "--family", "clutter", "--scenes", str(SCENES), "--links", str(LINKS),
-                     "--steps", str(STEPS), "--method", "posture", "--method", "pseudoinverse", "--out", str(out)])
+    code = cli.main(
+        [
+            "compare",
+            "--family",
+            "clutter",
+            "--scenes",
+            str(SCENES),
+            "--links",
+            str(LINKS),
+            "--steps",
+            str(STEPS),
+            "--method",
+            "posture",
+            "--method",
+            "pseudoinverse",
+            "--out",
+            str(out),
+        ]
+    )
     assert code == 0
     names = {p.name for p in out.iterdir()}
     assert {"compare.md", "compare.json", "compare.png"} <= names
@@ -80,11 +112,14 @@ def test_cli_writes_table_json_and_figure(tmp_path, capsys):
         assert name.startswith("defeat_clutter_") and name.endswith(".png")  # the paper's method lost a scene
 
 
-@pytest.mark.parametrize("argv, fragment", [
-    (["--family", "forest"], "--family"),
-    (["--method", "magic"], "--method"),
-    (["--scenes", "0"], "--scenes"),
-])
+@pytest.mark.parametrize(
+    "argv, fragment",
+    [
+        (["--family", "forest"], "--family"),
+        (["--method", "magic"], "--method"),
+        (["--scenes", "0"], "--scenes"),
+    ],
+)
 def test_cli_refuses_bad_arguments(tmp_path, capsys, argv, fragment):
     out = tmp_path / "never"
     assert cli.main(["compare", *argv, "--out", str(out)]) == 2

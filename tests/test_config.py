@@ -6,7 +6,6 @@ thing is wrong; each must raise ConfigError with a one-line message that names t
 
 import math
 import re
-import tomllib
 from pathlib import Path
 
 import jax
@@ -14,6 +13,7 @@ import jax.numpy as jnp
 import numpy as np
 import pytest
 import shapely
+import tomllib
 
 import jaxposture as jp
 from jaxposture import config
@@ -79,10 +79,14 @@ def test_name_defaults_to_file_stem(tmp_path):
 def test_degrees_become_radians():
     data = good()
     scenario = config.parse(data)
-    np.testing.assert_allclose(scenario.initial_angles, np.asarray(data["arm"]["initial_angles_deg"]) * np.pi / 180, rtol=1e-15)
+    np.testing.assert_allclose(
+        scenario.initial_angles, np.asarray(data["arm"]["initial_angles_deg"]) * np.pi / 180, rtol=1e-15
+    )
     params = config.build_params(scenario, dtype=jnp.float64)
     assert float(params.rotation_step) == pytest.approx(math.pi / 18, rel=1e-15)  # 10°
-    assert float(params.max_joint_step) == pytest.approx(math.radians(scenario.controller["max_joint_step_deg"]), rel=1e-15)
+    assert float(params.max_joint_step) == pytest.approx(
+        math.radians(scenario.controller["max_joint_step_deg"]), rel=1e-15
+    )
     # the Scenario keeps the file's units
     assert scenario.controller["rotation_step_deg"] == 10.0
 
@@ -99,7 +103,9 @@ def test_missing_controller_keys_take_the_defaults():
         if key not in data["controller"]:
             assert resolved[key] == default, key
     # The defaults are the package's, converted to file units.
-    assert config.SCHEMA["controller"]["max_joint_step_deg"] == pytest.approx(math.degrees(jp.DEFAULTS["max_joint_step"]))
+    assert config.SCHEMA["controller"]["max_joint_step_deg"] == pytest.approx(
+        math.degrees(jp.DEFAULTS["max_joint_step"])
+    )
 
 
 def test_no_controller_table_means_all_defaults():
@@ -197,10 +203,19 @@ def test_build_scene_shapes_and_values():
 
 def test_build_params_values():
     data = good()
-    data["controller"].update(null_space_gain=0.5, tracking_gain=0.8, damping=0.01, singular_threshold=0.2, max_joint_step_deg=3.0)
+    data["controller"].update(
+        null_space_gain=0.5, tracking_gain=0.8, damping=0.01, singular_threshold=0.2, max_joint_step_deg=3.0
+    )
     params = config.build_params(config.parse(data), dtype=jnp.float64)
-    expected = dict(safe_distance=0.3, rotation_step=math.radians(10.0), null_space_gain=0.5, tracking_gain=0.8,
-                    damping=0.01, singular_threshold=0.2, max_joint_step=math.radians(3.0))
+    expected = dict(
+        safe_distance=0.3,
+        rotation_step=math.radians(10.0),
+        null_space_gain=0.5,
+        tracking_gain=0.8,
+        damping=0.01,
+        singular_threshold=0.2,
+        max_joint_step=math.radians(3.0),
+    )
     for key, value in expected.items():
         assert getattr(params, key).shape == ()
         assert float(getattr(params, key)) == pytest.approx(value, rel=1e-15), key
@@ -219,7 +234,9 @@ def test_polygons_of_different_sizes_are_padded_with_their_last_vertex():
     np.testing.assert_array_equal(scene.obstacles.velocity, [[0.0, 0.0], [0.5, 0.0]])
     assert scene.obstacles.active.tolist() == [True, True]
     # Padding does not change the distance to the triangle (shapely oracle, float64).
-    d = jax.jit(jp.segment_polygon_distance)(jnp.array([10.0, -1.0]), jnp.array([11.0, 3.0]), scene.obstacles.vertices[0])[0]
+    d = jax.jit(jp.segment_polygon_distance)(
+        jnp.array([10.0, -1.0]), jnp.array([11.0, 3.0]), scene.obstacles.vertices[0]
+    )[0]
     oracle = shapely.LineString([[10.0, -1.0], [11.0, 3.0]]).distance(shapely.Polygon(triangle))
     assert float(d) == pytest.approx(oracle, abs=1e-12)
 
@@ -259,7 +276,9 @@ def test_clockwise_polygon_is_accepted_and_measures_the_same():
     values = []
     for scenario in (counter, clockwise):
         scene = config.build_scene(scenario, dtype=jnp.float64)
-        values.append(float(jax.jit(jp.clearance)(scene.arm, scene.theta0, scene.obstacles.vertices, scene.obstacles.active)))
+        values.append(
+            float(jax.jit(jp.clearance)(scene.arm, scene.theta0, scene.obstacles.vertices, scene.obstacles.active))
+        )
     assert values[0] == pytest.approx(values[1], abs=1e-12)
 
 
@@ -316,20 +335,31 @@ NAN, INF = float("nan"), float("inf")
 
 REFUSALS = [
     # unknown keys, with the nearest valid key suggested
-    pytest.param(_set("controller", "safe_distanse", 0.3), "controller.safe_distanse", "did you mean 'safe_distance'", id="unknown-controller-key"),
+    pytest.param(
+        _set("controller", "safe_distanse", 0.3),
+        "controller.safe_distanse",
+        "did you mean 'safe_distance'",
+        id="unknown-controller-key",
+    ),
     pytest.param(_set("arm", "lenghts", [1.0]), "arm.lenghts", "'lengths'", id="unknown-arm-key"),
-    pytest.param(_set("obstacles", 1, "velocty", [0.0, 0.0]), "obstacles[1].velocty", "'velocity'", id="unknown-obstacle-key"),
+    pytest.param(
+        _set("obstacles", 1, "velocty", [0.0, 0.0]), "obstacles[1].velocty", "'velocity'", id="unknown-obstacle-key"
+    ),
     pytest.param(_set("simulaton", {"dt": 0.01}), "simulaton", "'simulation'", id="unknown-table"),
     pytest.param(_set("path", "xyzzy", 1), "path.xyzzy", "steps", id="unknown-key-lists-valid"),
     # wrong types
-    pytest.param(_set("controller", "safe_distance", "0.3"), "controller.safe_distance", "number", id="string-for-number"),
+    pytest.param(
+        _set("controller", "safe_distance", "0.3"), "controller.safe_distance", "number", id="string-for-number"
+    ),
     pytest.param(_set("controller", "damping", True), "controller.damping", "number", id="bool-for-number"),
     pytest.param(_set("arm", "lengths", 11.4), "arm.lengths", "list", id="number-for-list"),
     pytest.param(_set("arm", "base", [0.0, "0"]), "arm.base[1]", "number", id="string-in-list"),
     pytest.param(_set("path", "steps", 60.5), "path.steps", "whole number", id="float-steps"),
     pytest.param(_set("controller", "method", 1), "controller.method", "posture", id="number-for-method"),
     pytest.param(_set("simulation", [0.01]), "simulation", "table", id="list-for-table"),
-    pytest.param(_set("obstacles", {"vertices": [[0, 0], [1, 0], [0, 1]]}), "obstacles", "[[obstacles]]", id="table-for-array"),
+    pytest.param(
+        _set("obstacles", {"vertices": [[0, 0], [1, 0], [0, 1]]}), "obstacles", "[[obstacles]]", id="table-for-array"
+    ),
     pytest.param(_set("obstacles", 0, [[0, 0], [1, 0], [0, 1]]), "obstacles[0]", "table", id="list-for-obstacle"),
     pytest.param(_set("name", 6), "name", "string", id="number-for-name"),
     pytest.param(_set("description", ["x"]), "description", "string", id="list-for-description"),
@@ -341,19 +371,42 @@ REFUSALS = [
     # non-finite numbers
     pytest.param(_set("controller", "tracking_gain", NAN), "controller.tracking_gain", "finite", id="nan-gain"),
     pytest.param(_set("arm", "base", [INF, 0.0]), "arm.base[0]", "finite", id="inf-base"),
-    pytest.param(_set("obstacles", 1, "vertices", 2, [13.6, NAN]), "obstacles[1].vertices[2][1]", "finite", id="nan-vertex"),
+    pytest.param(
+        _set("obstacles", 1, "vertices", 2, [13.6, NAN]), "obstacles[1].vertices[2][1]", "finite", id="nan-vertex"
+    ),
     pytest.param(_set("simulation", "dt", -INF), "simulation.dt", "finite", id="inf-dt"),
-    pytest.param(_set("controller", "safe_distance", 10**400), "controller.safe_distance", "finite", id="integer-too-large"),
+    pytest.param(
+        _set("controller", "safe_distance", 10**400), "controller.safe_distance", "finite", id="integer-too-large"
+    ),
     pytest.param(_set("arm", "lengths", [1e308] * 9), "arm.lengths", "too large", id="length-overflows"),
     # impossible values
     pytest.param(_set("controller", "tracking_gain", 2.5), "controller.tracking_gain", "(0, 2]", id="unstable-gain"),
-    pytest.param(_set("controller", "rotation_step_deg", 0.0), "controller.rotation_step_deg", "positive", id="zero-rotation-step"),
-    pytest.param(_set("controller", "max_joint_step_deg", -2.0), "controller.max_joint_step_deg", "positive", id="negative-joint-step"),
-    pytest.param(_set("controller", "singular_threshold", 0.0), "controller.singular_threshold", "positive", id="zero-threshold"),
-    pytest.param(_set("controller", "null_space_gain", -1.0), "controller.null_space_gain", "non-negative", id="negative-null-gain"),
+    pytest.param(
+        _set("controller", "rotation_step_deg", 0.0),
+        "controller.rotation_step_deg",
+        "positive",
+        id="zero-rotation-step",
+    ),
+    pytest.param(
+        _set("controller", "max_joint_step_deg", -2.0),
+        "controller.max_joint_step_deg",
+        "positive",
+        id="negative-joint-step",
+    ),
+    pytest.param(
+        _set("controller", "singular_threshold", 0.0), "controller.singular_threshold", "positive", id="zero-threshold"
+    ),
+    pytest.param(
+        _set("controller", "null_space_gain", -1.0),
+        "controller.null_space_gain",
+        "non-negative",
+        id="negative-null-gain",
+    ),
     pytest.param(_set("arm", "lengths", 3, 0.0), "arm.lengths[3]", "positive", id="zero-length"),
     pytest.param(_set("arm", "lengths", [2.0, 1.8]), "arm.lengths", "3 links", id="not-redundant"),
-    pytest.param(_set("arm", "initial_angles_deg", [70, -40]), "arm.initial_angles_deg", "9 values", id="angles-length"),
+    pytest.param(
+        _set("arm", "initial_angles_deg", [70, -40]), "arm.initial_angles_deg", "9 values", id="angles-length"
+    ),
     pytest.param(_set("arm", "base", [0.0, 0.0, 0.0]), "arm.base", "2 values", id="base-3d"),
     pytest.param(_set("path", "waypoints", []), "path.waypoints", "non-empty", id="no-waypoints"),
     pytest.param(_set("path", "waypoints", 1, [9.0, 3.5, 0.0]), "path.waypoints[1]", "2 values", id="waypoint-3d"),
@@ -365,27 +418,78 @@ REFUSALS = [
     pytest.param(_set("path", "steps", -5), "path.steps", "between 1 and", id="negative-steps"),
     pytest.param(_set("path", "steps", 0), "path.steps", "between 1 and", id="zero-steps"),
     # unknown method: the valid ones listed
-    pytest.param(_set("controller", "method", "rrt"), "controller.method", "maciejewski-klein, posture, potential-field, pseudoinverse", id="unknown-method"),
+    pytest.param(
+        _set("controller", "method", "rrt"),
+        "controller.method",
+        "maciejewski-klein, posture, potential-field, pseudoinverse",
+        id="unknown-method",
+    ),
     # polygons
-    pytest.param(_set("obstacles", 0, "vertices", [[3.5, 3.9], [10.5, 3.9], [7.0, 4.6], [10.0, 5.5], [4.0, 5.5]]),
-                 "obstacles[0].vertices", "split it into convex pieces", id="non-convex"),
-    pytest.param(_set("obstacles", 1, "vertices", [[12.0, 0.7], [13.6, 2.2], [13.6, 0.7], [12.0, 2.2]]),
-                 "obstacles[1].vertices", "convex", id="bow-tie"),
-    pytest.param(_set("obstacles", 1, "vertices", [[13 + math.cos(0.8 * math.pi * k), 1.5 + math.sin(0.8 * math.pi * k)] for k in range(5)]),
-                 "obstacles[1].vertices", "self-intersecting", id="pentagram"),
-    pytest.param(_set("obstacles", 1, "vertices", [[12.0, 0.7], [12.0, 0.7], [13.6, 0.7]]), "obstacles[1].vertices", "3 distinct", id="repeated-vertex"),
-    pytest.param(_set("obstacles", 1, "vertices", [[12.0, 0.7], [13.6, 0.7]]), "obstacles[1].vertices", "3 distinct", id="two-vertices"),
+    pytest.param(
+        _set("obstacles", 0, "vertices", [[3.5, 3.9], [10.5, 3.9], [7.0, 4.6], [10.0, 5.5], [4.0, 5.5]]),
+        "obstacles[0].vertices",
+        "split it into convex pieces",
+        id="non-convex",
+    ),
+    pytest.param(
+        _set("obstacles", 1, "vertices", [[12.0, 0.7], [13.6, 2.2], [13.6, 0.7], [12.0, 2.2]]),
+        "obstacles[1].vertices",
+        "convex",
+        id="bow-tie",
+    ),
+    pytest.param(
+        _set(
+            "obstacles",
+            1,
+            "vertices",
+            [[13 + math.cos(0.8 * math.pi * k), 1.5 + math.sin(0.8 * math.pi * k)] for k in range(5)],
+        ),
+        "obstacles[1].vertices",
+        "self-intersecting",
+        id="pentagram",
+    ),
+    pytest.param(
+        _set("obstacles", 1, "vertices", [[12.0, 0.7], [12.0, 0.7], [13.6, 0.7]]),
+        "obstacles[1].vertices",
+        "3 distinct",
+        id="repeated-vertex",
+    ),
+    pytest.param(
+        _set("obstacles", 1, "vertices", [[12.0, 0.7], [13.6, 0.7]]),
+        "obstacles[1].vertices",
+        "3 distinct",
+        id="two-vertices",
+    ),
     pytest.param(_set("obstacles", 1, "vertices", []), "obstacles[1].vertices", "3 distinct", id="no-vertices"),
-    pytest.param(_set("obstacles", 1, "vertices", [[12.0, 0.7], [13.0, 1.7], [14.0, 2.7]]), "obstacles[1].vertices", "collinear", id="collinear"),
-    pytest.param(_add_obstacle({"vertices": [[-1.0, -1.0], [1.0, -1.0], [0.0, 1.0]]}), "obstacles[2].vertices", "base", id="base-inside"),
-    pytest.param(_add_obstacle({"vertices": [[0.0, -1.0], [1.0, -1.0], [0.0, 1.0]]}), "obstacles[2].vertices", "base", id="base-on-edge"),
+    pytest.param(
+        _set("obstacles", 1, "vertices", [[12.0, 0.7], [13.0, 1.7], [14.0, 2.7]]),
+        "obstacles[1].vertices",
+        "collinear",
+        id="collinear",
+    ),
+    pytest.param(
+        _add_obstacle({"vertices": [[-1.0, -1.0], [1.0, -1.0], [0.0, 1.0]]}),
+        "obstacles[2].vertices",
+        "base",
+        id="base-inside",
+    ),
+    pytest.param(
+        _add_obstacle({"vertices": [[0.0, -1.0], [1.0, -1.0], [0.0, 1.0]]}),
+        "obstacles[2].vertices",
+        "base",
+        id="base-on-edge",
+    ),
     # velocity of the wrong dimension
-    pytest.param(_set("obstacles", 1, "velocity", [-1.2, 0.0, 0.0]), "obstacles[1].velocity", "2 values", id="velocity-3d"),
+    pytest.param(
+        _set("obstacles", 1, "velocity", [-1.2, 0.0, 0.0]), "obstacles[1].velocity", "2 values", id="velocity-3d"
+    ),
     pytest.param(_set("obstacles", 1, "velocity", [-1.2]), "obstacles[1].velocity", "2 values", id="velocity-1d"),
     pytest.param(_set("obstacles", 1, "velocity", -1.2), "obstacles[1].velocity", "list", id="velocity-scalar"),
     # the path
     pytest.param(_set("path", "waypoints", 2, [15.0, 3.5]), "path.waypoints[2]", "reach 11.4", id="beyond-reach"),
-    pytest.param(_set("path", "waypoints", 1, [0.0, -11.5]), "path.waypoints[1]", "reach 11.4", id="beyond-reach-below"),
+    pytest.param(
+        _set("path", "waypoints", 1, [0.0, -11.5]), "path.waypoints[1]", "reach 11.4", id="beyond-reach-below"
+    ),
 ]
 
 
@@ -432,10 +536,19 @@ FILE_REFUSALS = [
     pytest.param(lambda p: p.write_bytes(b'name = "\xff\xfe"\n'), "cannot be read", id="not-utf8"),
     pytest.param(lambda p: None, "cannot be read", id="missing-file"),
     pytest.param(lambda p: p.mkdir(), "cannot be read", id="a-directory"),
-    pytest.param(lambda p: p.write_text(re.sub(r"velocity = \[(.*)\]", r"velocity = [\1, 0.0]", FIG6.read_text())),
-                 "obstacles[1].velocity", id="bad-velocity-in-file"),
-    pytest.param(lambda p: p.write_text(FIG6.read_text().replace("dt = 0.01", "dt = nan")), "simulation.dt", id="nan-in-file"),
-    pytest.param(lambda p: p.write_text(FIG6.read_text().replace("steps = 800", "steps = -800")), "path.steps", id="negative-steps-in-file"),
+    pytest.param(
+        lambda p: p.write_text(re.sub(r"velocity = \[(.*)\]", r"velocity = [\1, 0.0]", FIG6.read_text())),
+        "obstacles[1].velocity",
+        id="bad-velocity-in-file",
+    ),
+    pytest.param(
+        lambda p: p.write_text(FIG6.read_text().replace("dt = 0.01", "dt = nan")), "simulation.dt", id="nan-in-file"
+    ),
+    pytest.param(
+        lambda p: p.write_text(FIG6.read_text().replace("steps = 800", "steps = -800")),
+        "path.steps",
+        id="negative-steps-in-file",
+    ),
 ]
 
 
@@ -456,8 +569,9 @@ def test_parse_refuses_a_non_table():
 
 
 def test_limits_on_steps_and_magnitudes_are_refused_in_one_line():
-    import tomllib
     from pathlib import Path as _P
+
+    import tomllib
 
     import jaxposture as _jp
 
@@ -475,8 +589,10 @@ def test_limits_on_steps_and_magnitudes_are_refused_in_one_line():
 def test_each_method_takes_its_own_defaults_unless_the_file_sets_them():
     from jaxposture.methods import METHODS, defaults_for
 
-    data = {"arm": {"lengths": [1.0, 1.0, 1.0], "initial_angles_deg": [0, 0, 0]},
-            "path": {"waypoints": [[3.0, 0.0], [2.5, 0.5]], "steps": 5}}
+    data = {
+        "arm": {"lengths": [1.0, 1.0, 1.0], "initial_angles_deg": [0, 0, 0]},
+        "path": {"waypoints": [[3.0, 0.0], [2.5, 0.5]], "steps": 5},
+    }
     scenario = config.parse(data)
     assert scenario.controller["safe_distance"] == defaults_for("posture")["safe_distance"]
     own_defaults = {name: m.defaults for name, m in METHODS.items() if m.defaults}

@@ -101,9 +101,19 @@ def test_solve_qp_matches_an_active_set_enumeration():
 
 def test_soft_rows_are_an_exact_l1_penalty():
     # One variable, target 1, soft row x ≤ 0 at price μ: x* = max(1 - μ, 0), exactly 0 once μ ≥ 1.
-    solve = jax.jit(lambda mu: qp_solver.solve_qp(
-        jnp.eye(1), -jnp.ones(1), jnp.ones((1, 1)), jnp.full(1, -jnp.inf), jnp.zeros(1),
-        jnp.full(1, -10.0), jnp.full(1, 10.0), penalty=mu[None], iterations=500))
+    solve = jax.jit(
+        lambda mu: qp_solver.solve_qp(
+            jnp.eye(1),
+            -jnp.ones(1),
+            jnp.ones((1, 1)),
+            jnp.full(1, -jnp.inf),
+            jnp.zeros(1),
+            jnp.full(1, -10.0),
+            jnp.full(1, 10.0),
+            penalty=mu[None],
+            iterations=500,
+        )
+    )
     for mu in [0.25, 0.5, 2.0]:
         np.testing.assert_allclose(solve(jnp.asarray(mu)), [max(1.0 - mu, 0.0)], atol=1e-8)
 
@@ -173,7 +183,8 @@ def test_fig5_episode_is_collision_free():
     scenario = config.load(ROOT / "configs" / "fig5_static.toml")
     scene, params = config.build_scene(scenario), config.build_params(scenario)
     summary, _ = jax.jit(rollout, static_argnames=("method", "keep_trajectory"))(
-        scene, params, method="velocity-damper", keep_trajectory=False)
+        scene, params, method="velocity-damper", keep_trajectory=False
+    )
     assert int(summary.first_contact_step) == -1
     assert float(summary.min_clearance) > 0.0
     assert float(summary.max_tracking_error) <= 1e-3 * scenario.reach
@@ -209,7 +220,8 @@ def test_vmap_equals_a_loop_and_joint_limits_hold():
     thetas = theta[None, :] + jax.random.uniform(jax.random.key(0), (4, 5), jnp.float64, -0.005, 0.005)
     motions = 0.05 * jnp.stack([right, -right, right[::-1], jnp.array([0.0, 1.0])])
     batched = jax.jit(jax.vmap(damper.velocity_damper_step, in_axes=(None, 0, None, None, 0, None)))(
-        arm, thetas, vertices, active, motions, PARAMS)
+        arm, thetas, vertices, active, motions, PARAMS
+    )
     step = jax.jit(damper.velocity_damper_step)  # (this arm, with limits, is a pytree of its own)
     looped = jnp.stack([step(arm, t, vertices, active, m, PARAMS) for t, m in zip(thetas, motions)])
     np.testing.assert_allclose(batched, looped, atol=1e-12)  # float64

@@ -18,8 +18,9 @@ X = jnp.asarray(np.concatenate([P0, P1], axis=1))
 
 FUNCTIONS = {
     "signed_distance": lambda x: geometry.signed_distance(x[:2], x[2:], SQUARE),
-    "escape_terms": lambda x: jnp.dot(jnp.array([1.0, 0.3, -0.7, 0.5, 1.1]),
-                                      jnp.stack(geometry.escape_terms(x[:2], x[2:], SQUARE))),
+    "escape_terms": lambda x: jnp.dot(
+        jnp.array([1.0, 0.3, -0.7, 0.5, 1.1]), jnp.stack(geometry.escape_terms(x[:2], x[2:], SQUARE))
+    ),
 }  # the full functions' gradients against differences: tests/test_geometry.py
 
 
@@ -39,8 +40,9 @@ def test_gradient_and_hessian_match_finite_differences(name):
     # Hessian by blocks in (p0, p1), as a user writing jax.hessian(fn, argnums=(0, 1)) gets it: the
     # form that met XLA copying a tie-break differently into two kernels (see geometry._selection).
     blocks = jax.jit(jax.vmap(jax.hessian(lambda a, b: f(jnp.concatenate([a, b])), argnums=(0, 1))))(X[:, :2], X[:, 2:])
-    hessian = np.block([[np.asarray(blocks[0][0]), np.asarray(blocks[0][1])],
-                        [np.asarray(blocks[1][0]), np.asarray(blocks[1][1])]])
+    hessian = np.block(
+        [[np.asarray(blocks[0][0]), np.asarray(blocks[0][1])], [np.asarray(blocks[1][0]), np.asarray(blocks[1][1])]]
+    )
     value = jax.jit(jax.vmap(f))
     g = np.asarray(grad(X))
     fd1, fd1_half = central(value, X, 1e-6), central(value, X, 5e-7)
@@ -56,7 +58,8 @@ def test_gradient_and_hessian_match_finite_differences(name):
 def test_values_under_differentiation_are_the_fast_values():
     """Differentiated, every output is still the fast loop's (to rounding), not its closed form's."""
     plain = jax.jit(jax.vmap(lambda x: geometry.escape_terms(x[:2], x[2:], SQUARE)))(X)
-    primal = jax.jit(jax.vmap(lambda x: jax.jvp(lambda y: geometry.escape_terms(y[:2], y[2:], SQUARE),
-                                                 (x,), (jnp.ones(4),))[0]))(X)
+    primal = jax.jit(
+        jax.vmap(lambda x: jax.jvp(lambda y: geometry.escape_terms(y[:2], y[2:], SQUARE), (x,), (jnp.ones(4),))[0])
+    )(X)
     for a, b in zip(plain, primal):
         np.testing.assert_allclose(a, b, rtol=1e-13, atol=1e-15)

@@ -44,8 +44,10 @@ def test_signed_distance_and_escape_terms_match_the_full_function():
 def _contact_gradients(a, b, square):
     """Both fast paths' gradients wrt (p0, p1, vertices), as one program: one compile serves
     every case (op-by-op eager dispatch compiled each primitive separately)."""
-    return (jax.grad(geometry.signed_distance, argnums=(0, 1, 2))(a, b, square),
-            jax.grad(lambda *x: sum(geometry.escape_terms(*x)), argnums=(0, 1, 2))(a, b, square))
+    return (
+        jax.grad(geometry.signed_distance, argnums=(0, 1, 2))(a, b, square),
+        jax.grad(lambda *x: sum(geometry.escape_terms(*x)), argnums=(0, 1, 2))(a, b, square),
+    )
 
 
 def test_fast_paths_have_finite_gradients_at_contact():

@@ -9,11 +9,11 @@ import copy
 import math
 import re
 import tempfile
-import tomllib
 from pathlib import Path
 
 import numpy as np
 import pytest
+import tomllib
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
@@ -26,11 +26,65 @@ assert set(TEXTS) >= {"fig5_static", "fig6_dynamic"}
 FUZZ = settings(deadline=None, max_examples=100, suppress_health_check=[HealthCheck.too_slow])
 
 # Replacements for a number in the text, or for a value in the dict.
-TEXT_VALUES = ['"x"', '"1.0"', "-1", "-0.0", "0", "nan", "-nan", "inf", "-inf", "1e308", "-1e308", "1e-320", "1e400",
-               "9" * 30, "-" + "9" * 400, "true", "[]", "[1.0]", "[[1.0, 2.0]]", "{}", "{ a = 1 }", "1979-05-27", "0x10"]
-DICT_VALUES = [None, "x", "posture", "", -1, 0, 1, -0.5, 0.5, 2**63, 10**400, -(10**400), math.nan, math.inf, -math.inf,
-               1e308, -1e308, 5e-324, True, False, [], {}, [1.0], [1.0, 2.0], [1.0, 2.0, 3.0], [[1.0, 2.0]] * 3,
-               [[0.0, 0.0], [1.0, 0.0]], {"vertices": []}, {"a": 1}, ["a", "b"], [None], (1.0, 2.0)]
+TEXT_VALUES = [
+    '"x"',
+    '"1.0"',
+    "-1",
+    "-0.0",
+    "0",
+    "nan",
+    "-nan",
+    "inf",
+    "-inf",
+    "1e308",
+    "-1e308",
+    "1e-320",
+    "1e400",
+    "9" * 30,
+    "-" + "9" * 400,
+    "true",
+    "[]",
+    "[1.0]",
+    "[[1.0, 2.0]]",
+    "{}",
+    "{ a = 1 }",
+    "1979-05-27",
+    "0x10",
+]
+DICT_VALUES = [
+    None,
+    "x",
+    "posture",
+    "",
+    -1,
+    0,
+    1,
+    -0.5,
+    0.5,
+    2**63,
+    10**400,
+    -(10**400),
+    math.nan,
+    math.inf,
+    -math.inf,
+    1e308,
+    -1e308,
+    5e-324,
+    True,
+    False,
+    [],
+    {},
+    [1.0],
+    [1.0, 2.0],
+    [1.0, 2.0, 3.0],
+    [[1.0, 2.0]] * 3,
+    [[0.0, 0.0], [1.0, 0.0]],
+    {"vertices": []},
+    {"a": 1},
+    ["a", "b"],
+    [None],
+    (1.0, 2.0),
+]
 NUMBER = re.compile(r"(?<![\w.])-?\d+(?:\.\d+)?(?:[eE][-+]?\d+)?")
 INNER_LIST = re.compile(r"\[[^\[\]]*\]")
 
@@ -75,14 +129,22 @@ def outcome_of(call):
 @st.composite
 def text_mutation(draw, text):
     """One edit of a scenario file's text."""
-    kind = draw(st.sampled_from(["delete", "insert", "replace", "duplicate", "truncate", "number", "drop_line", "list_length"]))
+    kind = draw(
+        st.sampled_from(["delete", "insert", "replace", "duplicate", "truncate", "number", "drop_line", "list_length"])
+    )
     i = draw(st.integers(0, len(text)))
     if kind == "delete":
-        return text[:i] + text[i + draw(st.integers(1, 20)):]
+        return text[:i] + text[i + draw(st.integers(1, 20)) :]
     if kind == "insert":
-        return text[:i] + draw(st.text(st.sampled_from('[]{}=,."#\n -0123456789.eanf_xyz\\\'é\x00\t\udc80'), min_size=1, max_size=4)) + text[i:]
+        return (
+            text[:i]
+            + draw(
+                st.text(st.sampled_from("[]{}=,.\"#\n -0123456789.eanf_xyz\\'é\x00\t\udc80"), min_size=1, max_size=4)
+            )
+            + text[i:]
+        )
     if kind == "replace":
-        return text[:i] + draw(st.characters()) + text[i + 1:]
+        return text[:i] + draw(st.characters()) + text[i + 1 :]
     if kind == "duplicate":
         j = draw(st.integers(i, min(len(text), i + 80)))
         return text[:j] + text[i:j] + text[j:]
@@ -93,7 +155,7 @@ def text_mutation(draw, text):
         if not numbers:
             return text
         m = numbers[draw(st.integers(0, len(numbers) - 1))]
-        return text[: m.start()] + draw(st.sampled_from(TEXT_VALUES)) + text[m.end():]
+        return text[: m.start()] + draw(st.sampled_from(TEXT_VALUES)) + text[m.end() :]
     if kind == "drop_line":
         lines = text.splitlines(keepends=True)
         if not lines:
@@ -110,7 +172,7 @@ def text_mutation(draw, text):
         del items[draw(st.integers(0, len(items) - 1))]
     else:
         items.append(items[-1] if items else "1.0")
-    return text[: m.start()] + "[" + ",".join(items) + "]" + text[m.end():]
+    return text[: m.start()] + "[" + ",".join(items) + "]" + text[m.end() :]
 
 
 @st.composite
@@ -194,8 +256,11 @@ def test_parse_of_a_mutated_dict_returns_or_refuses(data):
 def numeric_perturbation(draw):
     """The Fig. 5/6 dicts with one number scaled, negated or nudged: mostly still valid scenes."""
     data = tomllib.loads(TEXTS[draw(st.sampled_from(sorted(TEXTS)))])
-    numeric = [(p, k) for p, k in _paths(data)
-               if isinstance(_at(data, p)[k], (int, float)) and not isinstance(_at(data, p)[k], bool)]
+    numeric = [
+        (p, k)
+        for p, k in _paths(data)
+        if isinstance(_at(data, p)[k], (int, float)) and not isinstance(_at(data, p)[k], bool)
+    ]
     parent_path, key = numeric[draw(st.integers(0, len(numeric) - 1))]
     parent = _at(data, parent_path)
     factor = draw(st.sampled_from([-1.0, 0.0, 0.5, 0.999, 1.001, 2.0, 1e6, 1e300]))

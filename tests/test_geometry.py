@@ -5,6 +5,8 @@ segment-segment closest points; shapely bisection over sampled directions for pe
 central finite differences for gradients; a Python loop for vmap; float64 for float32.
 """
 
+import jax
+import jax.numpy as jnp
 import numpy as np
 import pytest
 import shapely
@@ -13,8 +15,6 @@ from hypothesis import strategies as st
 from shapely.geometry import LineString, MultiPoint, Point, Polygon
 from shapely.geometry.polygon import orient
 
-import jax
-import jax.numpy as jnp
 from jaxposture.planar import geometry
 
 # Absolute tolerances against float64 oracles, for coordinates of size O(1)-O(10).
@@ -111,16 +111,17 @@ def evaluate(batched_fn, p0, p1, polygons, dtype=np.float64):
     for size in np.unique(sizes):
         group = np.flatnonzero(sizes == size)
         for start in range(0, len(group), CHUNK):
-            rows = group[start:start + CHUNK]
+            rows = group[start : start + CHUNK]
             padded_rows = np.concatenate([rows, np.full(CHUNK - len(rows), rows[0])])
             outputs = batched_fn(
-                jnp.asarray(p0[padded_rows], dtype), jnp.asarray(p1[padded_rows], dtype),
+                jnp.asarray(p0[padded_rows], dtype),
+                jnp.asarray(p1[padded_rows], dtype),
                 jnp.asarray(np.stack([polygons[i] for i in padded_rows]), dtype),
             )
             if results is None:
                 results = [np.zeros((len(polygons),) + o.shape[1:], o.dtype) for o in outputs]
             for result, output in zip(results, outputs):
-                result[rows] = np.asarray(output)[:len(rows)]
+                result[rows] = np.asarray(output)[: len(rows)]
     return results
 
 
@@ -141,6 +142,7 @@ def make_cases(seed: int, n: int, winding: str, padded: bool):
 
 def brute_force_segment_distance(p0, p1, q0, q1, n=201, refine=101):
     """Minimum over a dense (s, t) grid, then over a finer grid around the best cell."""
+
     def grid_min(s, t):
         gap = (p0 + s[:, None, None] * (p1 - p0)) - (q0 + t[None, :, None] * (q1 - q0))
         distances = np.linalg.norm(gap, axis=-1)
@@ -269,8 +271,9 @@ def test_distance_known_values():
     d, h, k = distance_one(jnp.array([1.0, -1.0]), jnp.array([1.0, 3.0]), box)
     assert d == 0 and np.array_equal(h, k) and h[0] == 1 and h[1] in (0.0, 1.0)  # crossing
     d, h, k, normal = signed_one(jnp.array([0.5, 0.25]), jnp.array([1.5, 0.25]), box)
-    np.testing.assert_allclose([d, *h, *k, *normal], [-0.25, 0.5, 0.25, 0.5, 0, 0, -1],
-                               atol=1e-15)  # escape downward through the nearer long edge
+    np.testing.assert_allclose(
+        [d, *h, *k, *normal], [-0.25, 0.5, 0.25, 0.5, 0, 0, -1], atol=1e-15
+    )  # escape downward through the nearer long edge
 
 
 # ------------------------------------------------------------- hypothesis edge cases
@@ -326,11 +329,11 @@ def edge_case_segment(kind, vertices, data):
         f = edges[data.draw(st.integers(0, len(edges) - 1))]
         start = a + data.draw(fraction) * (b - a)
         end = vertices[f] + data.draw(fraction) * (vertices[(f + 1) % len(vertices)] - vertices[f])
-        return start + data.draw(st.floats(0, 1)) * (start - end), end + data.draw(
-            st.floats(0, 1)) * (end - start)
+        return start + data.draw(st.floats(0, 1)) * (start - end), end + data.draw(st.floats(0, 1)) * (end - start)
     if kind == "inside":  # convex combinations of vertices
-        weights = np.array(data.draw(st.lists(st.floats(0.01, 1), min_size=2 * len(vertices),
-                                              max_size=2 * len(vertices)))).reshape(2, -1)
+        weights = np.array(
+            data.draw(st.lists(st.floats(0.01, 1), min_size=2 * len(vertices), max_size=2 * len(vertices)))
+        ).reshape(2, -1)
         return tuple((weights / weights.sum(1, keepdims=True)) @ vertices)
     if kind in ("collinear", "parallel"):
         offset = 0.0 if kind == "collinear" else data.draw(st.floats(1e-6, 1))
@@ -430,8 +433,7 @@ def test_signed_distance_on_random_pairs(winding, padded):
 
     segments = [segment_geometry(a, b) for a, b in zip(p0, p1)]
     shapes = [shapely_polygon(v) for v in polygons]
-    interior_hit = shapely.intersects(np.array(segments),
-                                      np.array([s.buffer(-1e-6) for s in shapes]))
+    interior_hit = shapely.intersects(np.array(segments), np.array([s.buffer(-1e-6) for s in shapes]))
     assert np.all(signed[interior_hit] < 0)
     assert np.all(shapely.distance(shapely.points(h), np.array(segments)) <= ATOL64)
     assert np.all(shapely.distance(shapely.points(k), np.array(shapes)) <= ATOL64)
@@ -495,17 +497,19 @@ def test_distances_invariant_under_rotation_reversal_and_padding():
         "padded_rotated": [np.roll(pad(v), rng.integers(1, PADDED_V), axis=0) for v in polygons],
     }
     for name, variant in variants.items():
-        np.testing.assert_allclose(evaluate(distance_batch, p0, p1, variant)[0], reference,
-                                   atol=1e-12, err_msg=name)
-        np.testing.assert_allclose(evaluate(signed_batch, p0, p1, variant)[0], signed_reference,
-                                   atol=1e-12, err_msg=name)
+        np.testing.assert_allclose(evaluate(distance_batch, p0, p1, variant)[0], reference, atol=1e-12, err_msg=name)
+        np.testing.assert_allclose(
+            evaluate(signed_batch, p0, p1, variant)[0], signed_reference, atol=1e-12, err_msg=name
+        )
 
 
 # --------------------------------------------------------------- jit, vmap, dtypes
 
 
-PAIRS = [(geometry.segment_polygon_distance, distance_one, distance_batch),
-         (geometry.signed_segment_polygon_distance, signed_one, signed_batch)]
+PAIRS = [
+    (geometry.segment_polygon_distance, distance_one, distance_batch),
+    (geometry.signed_segment_polygon_distance, signed_one, signed_batch),
+]
 
 
 def test_jit_equals_eager():
@@ -529,8 +533,11 @@ def test_vmap_equals_loop():
 
 # float32 is compiled only here, where both functions are always needed: one program for both
 # (float64 reuses the programs the other tests compiled).
-both_batch = jax.jit(jax.vmap(lambda *args: (*geometry.segment_polygon_distance(*args),
-                                             *geometry.signed_segment_polygon_distance(*args))))
+both_batch = jax.jit(
+    jax.vmap(
+        lambda *args: (*geometry.segment_polygon_distance(*args), *geometry.signed_segment_polygon_distance(*args))
+    )
+)
 
 
 def test_float32_matches_float64():

@@ -13,13 +13,13 @@ one jitted function returns the outputs of all four device functions.
 
 import itertools
 
+import jax
+import jax.numpy as jnp
 import numpy as np
 import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-import jax
-import jax.numpy as jnp
 from jaxposture.spatial import geometry as g
 
 fcl = pytest.importorskip("fcl")  # in the test extra; skipped only where it cannot be installed
@@ -63,7 +63,7 @@ def evaluate(p0, p1, polyhedra, dtype=np.float64) -> dict:
             out = {name: np.zeros((n,) + r.shape[1:], r.dtype) for name, r in zip(NAMES, result)}
         keep = min(CHUNK, n - start)
         for name, r in zip(NAMES, result):
-            out[name][start:start + keep] = np.asarray(r)[:keep]
+            out[name][start : start + keep] = np.asarray(r)[:keep]
     return out
 
 
@@ -384,13 +384,17 @@ def test_rigid_motion_and_feature_order_invariance(cases):
     rng = np.random.default_rng(5)
     n = CHUNK
     rotation, offset = random_rotation(rng), rng.uniform(-3, 3, 3)
-    moved = evaluate(p0[:n] @ rotation.T + offset, p1[:n] @ rotation.T + offset,
-                     [transformed(p, rotation, offset) for p in polyhedra[:n]])
+    moved = evaluate(
+        p0[:n] @ rotation.T + offset,
+        p1[:n] @ rotation.T + offset,
+        [transformed(p, rotation, offset) for p in polyhedra[:n]],
+    )
     for name in ("d", "sd"):
         np.testing.assert_allclose(moved[name], out[name][:n], atol=ATOL64, rtol=0)
     robust = (np.abs(out["sd"][:n]) > 1e-3) & (kinds(n) != 5)  # unique witnesses
     np.testing.assert_allclose(moved["h"][robust], (out["h"][:n] @ rotation.T + offset)[robust], atol=1e-6)
     np.testing.assert_allclose(moved["sn"][robust], (out["sn"][:n] @ rotation.T)[robust], atol=1e-6)
+
     # Shuffled features (padding copies included): the same shape, the same answers.
     def shuffle(polyhedron):
         fields = jax.tree.map(np.asarray, padded(polyhedron))
@@ -499,8 +503,17 @@ def edge_case(kind, corners, data):
     return point, point.copy()
 
 
-EDGE_CASES = ["touch_vertex", "touch_edge", "touch_face", "on_face", "parallel_face",
-              "parallel_edge", "crossing", "inside", "point"]
+EDGE_CASES = [
+    "touch_vertex",
+    "touch_edge",
+    "touch_face",
+    "on_face",
+    "parallel_face",
+    "parallel_edge",
+    "crossing",
+    "inside",
+    "point",
+]
 
 
 @pytest.mark.parametrize("kind", EDGE_CASES)
@@ -593,12 +606,12 @@ def test_known_values():
         return dict(zip(NAMES, map(np.asarray, one_all(jnp.array(a), jnp.array(b), poly))))
 
     out = outputs([3.0, 0.5, 0.5], [3.0, 0.5, 1.0])  # beside the x = 2 face
-    np.testing.assert_allclose([out["d"], *out["h"], *out["k"], *out["sn"]],
-                               [1, 3, 0.5, 0.5, 2, 0.5, 0.5, 1, 0, 0], atol=1e-15)
+    np.testing.assert_allclose(
+        [out["d"], *out["h"], *out["k"], *out["sn"]], [1, 3, 0.5, 0.5, 2, 0.5, 0.5, 1, 0, 0], atol=1e-15
+    )
     out = outputs([-1.0, 0.5, 0.2], [3.0, 0.5, 0.2])  # through it, nearest the bottom
     np.testing.assert_allclose([out["sd"], *out["sn"]], [-0.2, 0, 0, -1], atol=1e-15)
     np.testing.assert_allclose(out["sh"] - out["sk"], out["sd"] * out["sn"], atol=1e-15)
     assert out["d"] == 0 and out["h"][0] == 1  # the middle of the part inside
     out = outputs([1.0, 0.3, 0.6], [1.0, 0.3, 0.6])  # a point inside, nearest the y = 0 face
-    np.testing.assert_allclose([out["ed"], *out["eh"], *out["en"]],
-                               [-0.3, 1, 0.3, 0.6, 0, -1, 0], atol=1e-15)
+    np.testing.assert_allclose([out["ed"], *out["eh"], *out["en"]], [-0.3, 1, 0.3, 0.6, 0, -1, 0], atol=1e-15)

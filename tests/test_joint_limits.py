@@ -55,10 +55,10 @@ def test_escape_rotation_is_pruned_by_the_next_joint():
 
 
 def test_limits_in_the_file_are_checked_and_used():
-    import tomllib
     from pathlib import Path
 
     import pytest
+    import tomllib
 
     data = tomllib.loads((Path(jp.__file__).parent / "scenes" / "fig6_dynamic.toml").read_text())
     data["arm"]["joint_limits_deg"] = [[-120, 120]] * 9

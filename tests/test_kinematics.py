@@ -10,7 +10,9 @@ import jaxposture as jp
 
 def _arm(n, dtype=jnp.float64, seed=0):
     rng = np.random.default_rng(seed)
-    return jp.PlanarArm(lengths=jnp.asarray(rng.uniform(0.5, 3.0, n), dtype), base=jnp.asarray(rng.normal(size=2), dtype))
+    return jp.PlanarArm(
+        lengths=jnp.asarray(rng.uniform(0.5, 3.0, n), dtype), base=jnp.asarray(rng.normal(size=2), dtype)
+    )
 
 
 def test_joint_positions_match_a_plain_loop():

@@ -112,7 +112,7 @@ def test_no_import_cycles():
             if target.startswith(name + "."):  # a package importing its own submodules
                 continue
             if state.get(target) == 1:
-                cycle = stack[stack.index(target):] + [target]
+                cycle = stack[stack.index(target) :] + [target]
                 raise AssertionError("import cycle: " + " -> ".join(cycle))
             if state.get(target) is None:
                 visit(target, stack + [target])

@@ -34,8 +34,14 @@ def straighten(arm, theta, obstacles, active, end_effector_motion, params):
 
 @pytest.fixture(scope="module")
 def registered():
-    method = jp.Method(planar=straighten, spatial=straighten, settings=Straighten(), defaults={"safe_distance": 0.5},
-                       bounds={"gain": (-1.0, 1.0)}, description="back toward a straight arm (a test's own)")
+    method = jp.Method(
+        planar=straighten,
+        spatial=straighten,
+        settings=Straighten(),
+        defaults={"safe_distance": 0.5},
+        bounds={"gain": (-1.0, 1.0)},
+        description="back toward a straight arm (a test's own)",
+    )
     jp.register("straighten", method)
     yield method
     methods.unregister("straighten")
@@ -87,13 +93,16 @@ def test_the_command_line_takes_it(registered, tmp_path, capsys):
 def test_a_sweep_reaches_its_setting(registered, tmp_path):
     scenario = config.load(_file(tmp_path, method="straighten"))
     assert "gain" in sweep.sweepable_names("straighten")
-    result = sweep.run_sweep(scenario, {"safe_distance": np.array([0.3]), "rotation_step_deg": np.array([10.0]),
-                                        "gain": np.array([0.0, 0.2])})
+    result = sweep.run_sweep(
+        scenario,
+        {"safe_distance": np.array([0.3]), "rotation_step_deg": np.array([10.0]), "gain": np.array([0.0, 0.2])},
+    )
     assert result["min_clearance"].shape == (1, 1, 2)
     # gain 0 is z = 0, the plain pseudoinverse; gain 0.2 is not.
     plain = config.build_params(scenario.with_controller(method="pseudoinverse"))
     summary, _ = jax.jit(jp.rollout, static_argnames=("method", "keep_trajectory"))(
-        config.build_scene(scenario), plain, method="pseudoinverse", keep_trajectory=False)
+        config.build_scene(scenario), plain, method="pseudoinverse", keep_trajectory=False
+    )
     np.testing.assert_allclose(result["min_clearance"][0, 0, 0], summary.min_clearance, rtol=1e-5)
     assert abs(result["min_clearance"][0, 0, 1] - result["min_clearance"][0, 0, 0]) > 1e-3
 
@@ -112,8 +121,9 @@ def test_tuning_reaches_its_setting(registered, tmp_path):
     g = float(grad.settings["gain"])
     eps = 1e-5
     shifted = [raw._replace(settings={"gain": raw.settings["gain"] + s * eps}) for s in (1, -1)]
-    up, down = (float(tune.loss_and_grad(r, scenes, base, base.safe_distance, tune.Weights(), "straighten")[0])
-                for r in shifted)
+    up, down = (
+        float(tune.loss_and_grad(r, scenes, base, base.safe_distance, tune.Weights(), "straighten")[0]) for r in shifted
+    )
     assert abs(g) > 1e-6
     np.testing.assert_allclose(g, (up - down) / (2 * eps), rtol=1e-4)
     tuned = tune.from_raw(raw, base, registered.bounds)

@@ -82,8 +82,16 @@ def test_plot_snapshots_writes_coloured_png(tmp_path):
 def test_plot_snapshots_options_and_static_obstacles(tmp_path):
     joints, obstacles, active, target = _episode()
     path = tmp_path / "nested" / "snapshots.png"  # parent folders are created
-    plotting.plot_snapshots(path, joints, obstacles[0], active, target, dt=0.05, link_radius=0.15,
-                            title="static (P, V, 2) obstacles, link radius shown")
+    plotting.plot_snapshots(
+        path,
+        joints,
+        obstacles[0],
+        active,
+        target,
+        dt=0.05,
+        link_radius=0.15,
+        title="static (P, V, 2) obstacles, link radius shown",
+    )
     assert _colour_fraction(_check_png(path)) > 0.01
 
 
@@ -111,14 +119,14 @@ def test_snapshots_draw_moving_obstacle_at_each_moment_in_the_arms_colour():
     """Fig. 6's point: at every shown step the moving polygon is drawn where it was then, in the
     colour of the arm at that step; the static one is drawn once, the padding slot never."""
     joints, obstacles, active, target = _episode(num_steps=60)
-    fig = planar_plots._snapshots_figure(joints, obstacles, active, target, moments=5, dt=None,
-                                     link_radius=None, title="t")
+    fig = planar_plots._snapshots_figure(
+        joints, obstacles, active, target, moments=5, dt=None, link_radius=None, title="t"
+    )
     ax = fig.axes[0]
     polygons = [patch for patch in ax.patches if isinstance(patch, Polygon)]
 
     def drawn(vertices):
-        return [p for p in polygons
-                if p.get_xy().shape[0] >= 4 and np.allclose(p.get_xy()[:4], vertices, atol=1e-12)]
+        return [p for p in polygons if p.get_xy().shape[0] >= 4 and np.allclose(p.get_xy()[:4], vertices, atol=1e-12)]
 
     def arm_colour(k):
         (line,) = [l for l in ax.lines if np.array_equal(l.get_xydata(), joints[k])]
@@ -138,8 +146,7 @@ def test_snapshots_draw_moving_obstacle_at_each_moment_in_the_arms_colour():
 def test_moving_obstacles_are_detected():
     joints, obstacles, active, target = _episode()
     np.testing.assert_array_equal(planar_plots._moving(obstacles, active), [False, True, False])
-    np.testing.assert_array_equal(planar_plots._moving(obstacles, np.ones(3, bool)),
-                                  [False, True, False])
+    np.testing.assert_array_equal(planar_plots._moving(obstacles, np.ones(3, bool)), [False, True, False])
 
 
 def test_plot_metrics_writes_png(tmp_path):
@@ -155,16 +162,22 @@ def test_plot_metrics_without_obstacles(tmp_path):
     """No active obstacle: clearance is +inf throughout, and the figure still renders."""
     clearance, tracking_error = _metrics()
     path = tmp_path / "metrics.png"
-    plotting.plot_metrics(path, np.full_like(clearance, np.inf), tracking_error, 0.3,
-                          title="no obstacles")
+    plotting.plot_metrics(path, np.full_like(clearance, np.inf), tracking_error, 0.3, title="no obstacles")
     _check_png(path)
 
 
 def test_animate_writes_subsampled_gif(tmp_path):
     path = tmp_path / "episode.gif"
     max_frames = 12
-    plotting.animate(path, *_episode(num_steps=60), max_frames=max_frames, fps=10, dt=0.05,
-                     link_radius=0.1, title="arm among obstacles")
+    plotting.animate(
+        path,
+        *_episode(num_steps=60),
+        max_frames=max_frames,
+        fps=10,
+        dt=0.05,
+        link_radius=0.1,
+        title="arm among obstacles",
+    )
     data = path.read_bytes()
     assert data[:6] in GIF_MAGICS
     assert len(data) < MAX_GIF_BYTES
@@ -189,8 +202,15 @@ def test_plot_heatmaps_writes_png(tmp_path):
     grid[0, 0] = np.nan
     maps = {"success": grid > 0, "min clearance": grid, "max tracking error": np.abs(grid) * 1e-2}
     path = tmp_path / "heatmaps.png"
-    plotting.plot_heatmaps(path, rotation_steps, safe_distances, maps, x_label="Δω [deg]",
-                           y_label="$d_s$ [length units]", title="success needs small Δω")
+    plotting.plot_heatmaps(
+        path,
+        rotation_steps,
+        safe_distances,
+        maps,
+        x_label="Δω [deg]",
+        y_label="$d_s$ [length units]",
+        title="success needs small Δω",
+    )
     pixels = _check_png(path)
     assert _colour_fraction(pixels) > 0.1
     assert pixels.shape[1] > pixels.shape[0]  # three panels side by side
@@ -198,20 +218,20 @@ def test_plot_heatmaps_writes_png(tmp_path):
 
 def test_plot_heatmaps_rejects_transposed_map(tmp_path):
     with pytest.raises(ValueError, match="len\\(y_values\\), len\\(x_values\\)"):
-        plotting.plot_heatmaps(tmp_path / "bad.png", [1, 2, 3], [1, 2], {"m": np.zeros((3, 2))},
-                               x_label="x", y_label="y", title="bad")
+        plotting.plot_heatmaps(
+            tmp_path / "bad.png", [1, 2, 3], [1, 2], {"m": np.zeros((3, 2))}, x_label="x", y_label="y", title="bad"
+        )
 
 
 def test_plot_throughput_writes_png(tmp_path):
     batch_sizes = np.array([1, 8, 64, 512])
     path = tmp_path / "throughput.png"
-    plotting.plot_throughput(path, batch_sizes, 1e3 * batch_sizes**0.9,
-                             loop_arm_steps_per_s=800.0, title="vmap scales")
+    plotting.plot_throughput(path, batch_sizes, 1e3 * batch_sizes**0.9, loop_arm_steps_per_s=800.0, title="vmap scales")
     assert _colour_fraction(_check_png(path)) > 0.002
     path = tmp_path / "throughput_series.png"
-    plotting.plot_throughput(path, batch_sizes, {"cpu": batch_sizes * 1e3,
-                                                 "gpu": [np.nan, 1e4, 1e5, 1e6]},
-                             title="two devices")
+    plotting.plot_throughput(
+        path, batch_sizes, {"cpu": batch_sizes * 1e3, "gpu": [np.nan, 1e4, 1e5, 1e6]}, title="two devices"
+    )
     _check_png(path)
 
 
@@ -253,5 +273,20 @@ def test_module_imports_only_numpy_matplotlib_pillow(source):
         elif isinstance(node, ast.ImportFrom):
             assert node.level == 0 or node.module == "core.hull", f"{source.name} imports ..{node.module}"
             roots.add(node.module.split(".")[0])
-    assert roots <= {"__future__", "math", "os", "collections", "pathlib", "numpy", "matplotlib", "PIL", "core",
-                     "mpl_toolkits", ".", ".common", ".charts", ".planar", ".spatial"}, roots
+    assert roots <= {
+        "__future__",
+        "math",
+        "os",
+        "collections",
+        "pathlib",
+        "numpy",
+        "matplotlib",
+        "PIL",
+        "core",
+        "mpl_toolkits",
+        ".",
+        ".common",
+        ".charts",
+        ".planar",
+        ".spatial",
+    }, roots

@@ -32,7 +32,9 @@ def test_eq18_by_hand_matches_grad_of_eq19():
         O = length * np.array([np.cos(angle), np.sin(angle)])
         h = pivot - lever / length * O
         d = np.linalg.norm(h - k)
-        grad, by_hand = _eq19_grad_and_eq18(jnp.asarray(angle), length, pivot, lever, k, jnp.asarray(O), jnp.asarray((h - k) / d))
+        grad, by_hand = _eq19_grad_and_eq18(
+            jnp.asarray(angle), length, pivot, lever, k, jnp.asarray(O), jnp.asarray((h - k) / d)
+        )
         np.testing.assert_allclose(by_hand, grad / (d * length), rtol=1e-9, atol=1e-12)
 
 
@@ -112,7 +114,9 @@ def test_without_obstacles_distal_links_keep_their_orientation_and_the_base_stay
     arm, theta = _scene_arm()
     obstacles = jp.no_obstacles(jnp.float64, num_vertices=4)
     motion = jnp.array([-0.02, 0.01])
-    rotations, z = _rotations_and_z(arm, theta, obstacles.vertices, obstacles.active, motion, jp.controller_params(jnp.float64))
+    rotations, z = _rotations_and_z(
+        arm, theta, obstacles.vertices, obstacles.active, motion, jp.controller_params(jnp.float64)
+    )
     np.testing.assert_allclose(rotations[2:], 0.0)
     # θ + z puts the end-effector (to first order) at x_e + ẋ_e, with the base where it was.
     moved = _end_effector(arm, theta + z) - _end_effector(arm, theta)
@@ -128,7 +132,9 @@ def test_padded_obstacles_never_act():
     motion = jnp.array([0.01, 0.0])
     z_active = _rotations_and_z(arm, theta, poly[None], jnp.array([True]), motion, params)[1]
     z_padded = _rotations_and_z(arm, theta, poly[None], jnp.array([False]), motion, params)[1]
-    z_none = _rotations_and_z(arm, theta, jp.no_obstacles(jnp.float64, num_vertices=4).vertices, jnp.array([False]), motion, params)[1]
+    z_none = _rotations_and_z(
+        arm, theta, jp.no_obstacles(jnp.float64, num_vertices=4).vertices, jnp.array([False]), motion, params
+    )[1]
     assert not np.allclose(z_active, z_none)
     np.testing.assert_allclose(z_padded, z_none, atol=1e-15)
 

@@ -16,10 +16,10 @@ import numpy as np
 import pytest
 
 import jaxposture as jp
+from jaxposture.core.params import controller_params
 from jaxposture.spatial import kinematics as spatial
 from jaxposture.spatial import obstacles as spatial_obstacles
 from jaxposture.spatial import posture as posture3d
-from jaxposture.core.params import controller_params
 
 
 def _safe_norm(v):
@@ -50,9 +50,7 @@ def _spheres(centres, radii):
 
 PARAMS = controller_params(jnp.float64)
 ARM = spatial.SpatialArm(lengths=jnp.array([1.2, 1.1, 1.0, 0.9, 0.8, 0.7, 0.6]), base=jnp.zeros(3))
-THETA = jnp.array(
-    [[0.3, 0.4], [0.5, 0.8], [-0.4, 0.35], [0.2, 0.3], [0.6, -0.3], [-0.2, 0.4], [0.1, 0.3]]
-)
+THETA = jnp.array([[0.3, 0.4], [0.5, 0.8], [-0.4, 0.35], [0.2, 0.3], [0.6, -0.3], [-0.2, 0.4], [0.1, 0.3]])
 NOWHERE = _spheres([[0.0, 0.0, 100.0], [0.0, 0.0, -100.0]], [0.1, 0.1])  # P = 2 everywhere
 
 velocity = jax.jit(functools.partial(posture3d.posture_velocity, distance=sphere_terms))
@@ -106,8 +104,9 @@ def test_eq23_by_hand_matches_grad_of_the_rotated_distance():
     h = pivot - (lever / length)[:, None] * O
     d = np.linalg.norm(h - k, axis=1)
     axis = np.stack([-np.sin(angles[:, 0]), np.cos(angles[:, 0]), np.zeros(m)], axis=1)  # R_z(θ̃_1) ŷ
-    by_hand, used = _eq23_by_hand(jnp.asarray(O), jnp.asarray(lever), jnp.asarray((h - k) / d[:, None]),
-                                  jnp.asarray(axis))
+    by_hand, used = _eq23_by_hand(
+        jnp.asarray(O), jnp.asarray(lever), jnp.asarray((h - k) / d[:, None]), jnp.asarray(axis)
+    )
     np.testing.assert_allclose(by_hand * (d * length)[:, None], grad, rtol=1e-9, atol=1e-12)
     # The axis the velocity uses agrees away from the pole, to the √ε / sin θ̃_2 of its blend.
     np.testing.assert_allclose(used, axis, atol=1e-6)
@@ -121,6 +120,7 @@ def test_eq23_matches_derivative_of_the_true_sphere_distance():
     @jax.jit
     def terms(angles, length, pivot):
         """d, Eq. 23 by hand and autodiff's ∂(d²)/∂θ̃, in one program."""
+
         def d_sq(a):
             return sphere_terms(pivot - length * spatial.direction(a[0], a[1]), pivot, sphere)[0] ** 2
 
@@ -174,7 +174,7 @@ def test_a_link_near_an_obstacle_turns_away(link):
     O_d, closest = map(np.asarray, orientations(ARM, THETA, spheres, active, jnp.zeros(3), PARAMS))
     # The link is first translated by ẋ_{i+1} = Σ_{j>i} (O_j - O_j^d) (Eq. 5 with ẋ_e = 0),
     # then turned about its distal end.
-    pivot = H[link + 1] + np.sum(O[link + 1:] - O_d[link + 1:], axis=0)
+    pivot = H[link + 1] + np.sum(O[link + 1 :] - O_d[link + 1 :], axis=0)
     before = link_distance(pivot - O[link], pivot, spheres)[0]
     after = link_distance(pivot - O_d[link], pivot, spheres)[0]
     np.testing.assert_allclose(closest[link], before, atol=1e-12)
@@ -282,6 +282,7 @@ def test_step_tracks_the_target_and_stays_in_the_limits(method):
 def test_convex_polyhedron_obstacles_by_default():
     """The default pair function, spatial.geometry.escape_terms, on a box above the last link."""
     from jaxposture.spatial import geometry as geometry3d
+
     H = spatial.joint_positions(ARM, THETA)
     centre = np.asarray(H[6] + H[7]) / 2 + np.array([0.0, 0.0, 0.45])
     corners = centre + 0.4 * np.array(list(np.ndindex(2, 2, 2))) - 0.2

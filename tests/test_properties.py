@@ -90,8 +90,12 @@ def scenarios(draw):
     else:
         limits = np.tile([-720.0, 720.0], (LINKS, 1))
     data = {
-        "arm": {"lengths": lengths.tolist(), "initial_angles_deg": angles.tolist(),
-                "link_radius": draw(st.sampled_from([0.0, 0.05])), "joint_limits_deg": limits.tolist()},
+        "arm": {
+            "lengths": lengths.tolist(),
+            "initial_angles_deg": angles.tolist(),
+            "link_radius": draw(st.sampled_from([0.0, 0.05])),
+            "joint_limits_deg": limits.tolist(),
+        },
         "controller": {
             "safe_distance": draw(st.floats(0.05, 2.0)),
             "rotation_step_deg": draw(st.floats(0.5, 30.0)),
@@ -138,13 +142,19 @@ def test_a_control_step_and_the_loss_gradient_are_finite_and_within_bounds(scena
     bound = float(params.max_joint_step)
     vertices, active = scene.obstacles.vertices, scene.obstacles.active
     for method in jp.METHODS:
-        theta_next, info = _step(scene.arm, vertices, active, scene.theta0, scene.targets[0], scene.targets[1], params, method)
+        theta_next, info = _step(
+            scene.arm, vertices, active, scene.theta0, scene.targets[0], scene.targets[1], params, method
+        )
         assert _all_finite((theta_next, info)), method
         assert float(jnp.max(jnp.abs(info.joint_step))) <= bound + STEP_TOL, method
-        assert np.all(np.asarray(theta_next) >= low - STEP_TOL) and np.all(np.asarray(theta_next) <= high + STEP_TOL), method
+        assert np.all(np.asarray(theta_next) >= low - STEP_TOL) and np.all(np.asarray(theta_next) <= high + STEP_TOL), (
+            method
+        )
 
     scenes = jax.tree.map(lambda x: x[None], _build(scenario, theta, limits=False))
-    value, grad = tune.loss_and_grad(tune.to_raw(params), scenes, params, params.safe_distance, tune.Weights(), "posture")
+    value, grad = tune.loss_and_grad(
+        tune.to_raw(params), scenes, params, params.safe_distance, tune.Weights(), "posture"
+    )
     assert np.isfinite(float(value))
     assert _all_finite(grad), grad
 
@@ -194,7 +204,9 @@ def contact_polygons(draw):
     """A quadrilateral, or a triangle padded to 4 by repeating its last vertex and rolled so the
     repeat sits anywhere; either winding. Returns (padded (4, 2), distinct vertices (m, 2))."""
     count = draw(st.integers(3, VERTICES))
-    vertices = _convex(draw, count, draw(st.floats(0.5, 2.0)), np.array([draw(st.floats(-2, 2)), draw(st.floats(-2, 2))]))
+    vertices = _convex(
+        draw, count, draw(st.floats(0.5, 2.0)), np.array([draw(st.floats(-2, 2)), draw(st.floats(-2, 2))])
+    )
     padded = np.concatenate([vertices, np.repeat(vertices[-1:], VERTICES - count, axis=0)])
     return np.roll(padded, draw(st.integers(0, VERTICES - 1)), axis=0), vertices
 
@@ -284,8 +296,14 @@ def test_escape_normal_of_a_segment_along_an_edge_is_the_edge_normal():
     segment lies on that line, beyond both ends of the edge. The full function's normal is the
     edge's outward normal (-1, 0); escape_terms gives the same direction (documented: "as
     signed_segment_polygon_distance where separated"; a regression test: it was |n| = 5.28)."""
-    triangle = np.array([[-0.6249999999999998, 0.5412658773652742], [-0.6250000000000006, -0.541265877365274],
-                         [1.25, -1.5308084989341916e-16], [1.25, -1.5308084989341916e-16]])
+    triangle = np.array(
+        [
+            [-0.6249999999999998, 0.5412658773652742],
+            [-0.6250000000000006, -0.541265877365274],
+            [1.25, -1.5308084989341916e-16],
+            [1.25, -1.5308084989341916e-16],
+        ]
+    )
     p0 = np.repeat([[-0.6249999999999991, 1.5412658773652743]], len(KINDS), axis=0)
     p1 = np.repeat([[-0.6250000000000012, -1.4587341226347257]], len(KINDS), axis=0)
     signed, _, _, _, nx, ny = _values_batch(jnp.asarray(p0), jnp.asarray(p1), jnp.asarray(triangle))
@@ -293,10 +311,14 @@ def test_escape_normal_of_a_segment_along_an_edge_is_the_edge_normal():
     np.testing.assert_allclose(np.stack([nx, ny], axis=1), np.tile([-1.0, 0.0], (len(KINDS), 1)), atol=1e-9)
 
 
-@pytest.mark.xfail(strict=False, reason=(
-    "geometry.escape_terms: at a tie between separating axes (a point exactly on a vertex) the normal's "
-    "x and y can come from different axes when the values are compiled together with their gradient, "
-    "batched: |normal| = 1.32 here. Depends on XLA's fusion, hence not strict."))
+@pytest.mark.xfail(
+    strict=False,
+    reason=(
+        "geometry.escape_terms: at a tie between separating axes (a point exactly on a vertex) the normal's "
+        "x and y can come from different axes when the values are compiled together with their gradient, "
+        "batched: |normal| = 1.32 here. Depends on XLA's fusion, hence not strict."
+    ),
+)
 def test_escape_normal_is_a_unit_vector_where_two_axes_tie_in_a_program_with_its_gradient():
     """A zero-length segment exactly on a vertex of a padded triangle: the escape axes of both
     edges at the vertex tie at gap 0. Computed on their own the normal is one of the two edge
@@ -334,7 +356,9 @@ def invariance_cases(draw):
     """A polygon of 3–5 vertices and four segments: anywhere (mostly separated), crossing it,
     inside it (penetrating) and from inside to outside."""
     count = draw(st.integers(3, 5))
-    vertices = _convex(draw, count, draw(st.floats(0.5, 2.0)), np.array([draw(st.floats(-2, 2)), draw(st.floats(-2, 2))]))
+    vertices = _convex(
+        draw, count, draw(st.floats(0.5, 2.0)), np.array([draw(st.floats(-2, 2)), draw(st.floats(-2, 2))])
+    )
 
     def inner():
         weights = np.array(draw(st.lists(st.floats(0.05, 1), min_size=count, max_size=count)))
@@ -391,7 +415,9 @@ def test_distances_are_invariant_under_reordering_padding_and_rigid_motion(case,
         a = np.concatenate([p0 if m is None else _rigid(p0, *m) for m in motions])
         b = np.concatenate([p1 if m is None else _rigid(p1, *m) for m in motions])
         v = np.concatenate([np.repeat(poly[None], k, axis=0) for poly in polygons])
-        return np.asarray(_distance_batch(jnp.asarray(a, F64), jnp.asarray(b, F64), jnp.asarray(v, F64))).reshape(len(polygons), k, 3)
+        return np.asarray(_distance_batch(jnp.asarray(a, F64), jnp.asarray(b, F64), jnp.asarray(v, F64))).reshape(
+            len(polygons), k, 3
+        )
 
     results = evaluate([v for v, _ in same_size.values()], [m for _, m in same_size.values()])
     results = dict(zip(same_size, results))

@@ -13,8 +13,11 @@ from jaxposture.core import compiling
 ROOT = Path(__file__).resolve().parents[1]
 README = (ROOT / "README.md").read_text()
 PAGES = [ROOT / "README.md", *sorted((ROOT / "docs").glob("*.md")), ROOT / "CHANGELOG.md"]
-BLOCKS = [(page, i, block) for page in PAGES
-          for i, block in enumerate(re.findall(r"```python\n(.*?)```", page.read_text(), re.S))]
+BLOCKS = [
+    (page, i, block)
+    for page in PAGES
+    for i, block in enumerate(re.findall(r"```python\n(.*?)```", page.read_text(), re.S))
+]
 
 
 def _run(block: str) -> subprocess.CompletedProcess:
@@ -33,8 +36,11 @@ def test_python_example_runs_as_written():
     assert "(801, 10, 2)" in out.stdout
 
 
-@pytest.mark.parametrize("page, index, block", [b for b in BLOCKS if (b[0].name, b[1]) != ("README.md", 0)],
-                         ids=[f"{b[0].name}-{b[1]}" for b in BLOCKS if (b[0].name, b[1]) != ("README.md", 0)])
+@pytest.mark.parametrize(
+    "page, index, block",
+    [b for b in BLOCKS if (b[0].name, b[1]) != ("README.md", 0)],
+    ids=[f"{b[0].name}-{b[1]}" for b in BLOCKS if (b[0].name, b[1]) != ("README.md", 0)],
+)
 def test_every_other_python_block_runs(page, index, block):
     out = _run(block)
     assert out.returncode == 0, f"{page.name}, python block {index}:\n{out.stderr[-3000:]}"

@@ -7,7 +7,6 @@ jit with eager (an eager ``lax.scan`` compiles a program of its own).
 
 import dataclasses
 import math
-
 from pathlib import Path
 
 import jax
@@ -49,7 +48,15 @@ def _params(**kw):
 
 
 def test_step_jit_equals_eager(scene):
-    args = (scene.arm, scene.obstacles.vertices, scene.obstacles.active, scene.theta0, scene.targets[0], scene.targets[1], _params())
+    args = (
+        scene.arm,
+        scene.obstacles.vertices,
+        scene.obstacles.active,
+        scene.theta0,
+        scene.targets[0],
+        scene.targets[1],
+        _params(),
+    )
     eager = jp.posture_step(*args)
     jitted = _step(*args)
     for a, b in zip(jax.tree.leaves(eager), jax.tree.leaves(jitted)):
@@ -60,9 +67,19 @@ def test_step_vmap_equals_loop(scene):
     rng = np.random.default_rng(0)
     thetas = scene.theta0[None, :] + jnp.asarray(rng.normal(scale=0.05, size=(6, scene.theta0.shape[0])))
     ds = jnp.asarray([0.1, 0.2, 0.3, 0.5, 0.8, 1.2])
+
     def args(theta, d):
         params = dataclasses.replace(_params(), safe_distance=d)
-        return scene.arm, scene.obstacles.vertices, scene.obstacles.active, theta, scene.targets[0], scene.targets[1], params
+        return (
+            scene.arm,
+            scene.obstacles.vertices,
+            scene.obstacles.active,
+            theta,
+            scene.targets[0],
+            scene.targets[1],
+            params,
+        )
+
     batched = jax.jit(jax.vmap(lambda theta, d: jp.posture_step(*args(theta, d))[0]))(thetas, ds)
     for i in range(6):  # the loop runs the file's one jitted step
         np.testing.assert_allclose(batched[i], _step(*args(thetas[i], ds[i]))[0], atol=1e-12)
@@ -76,9 +93,11 @@ def test_rollout_jit_equals_eager_and_vmap_equals_loop(scene):
     np.testing.assert_allclose(summary.min_clearance, eager_summary.min_clearance, atol=1e-9)
 
     steps = jnp.radians(jnp.asarray([2.0, 5.0, 10.0, 20.0]))
+
     def one(w):
         p = dataclasses.replace(params, rotation_step=w)
         return _run(scene, p, keep_trajectory=False)[0]
+
     batched = jax.vmap(one)(steps)
     for i, w in enumerate(steps):
         single = one(w)
@@ -91,7 +110,9 @@ def test_trajectory_and_summary_agree(scene):
     assert traj.theta.shape == (61, 9) and traj.joints.shape == (61, 10, 2)
     np.testing.assert_allclose(summary.min_clearance, traj.clearance.min())
     np.testing.assert_allclose(summary.max_tracking_error, traj.tracking_error.max())
-    np.testing.assert_allclose(traj.joints[:, -1], jax.vmap(jp.end_effector, in_axes=(None, 0))(scene.arm, traj.theta), atol=1e-12)
+    np.testing.assert_allclose(
+        traj.joints[:, -1], jax.vmap(jp.end_effector, in_axes=(None, 0))(scene.arm, traj.theta), atol=1e-12
+    )
     metrics_only, nothing = _run(scene, _params(), keep_trajectory=False)
     assert nothing is None
     np.testing.assert_allclose(metrics_only.min_clearance, summary.min_clearance)

@@ -6,8 +6,7 @@ from pathlib import Path
 import pytest
 
 import jaxposture as jp
-from jaxposture import config
-from jaxposture import episode
+from jaxposture import config, episode
 
 ROOT = Path(__file__).resolve().parents[1]
 BUILTIN = Path(jp.__file__).parent / "scenes"

@@ -162,7 +162,7 @@ def test_cases_are_what_they_claim():
         assert not exact.any() or name.startswith("straight_"), name
         H = _joints(case.theta0, case.lengths)
         polygon = shapely.Polygon(case.polygon)
-        gaps = [shapely.LineString(H[i:i + 2]).distance(polygon) for i in range(6)]
+        gaps = [shapely.LineString(H[i : i + 2]).distance(polygon) for i in range(6)]
         assert 0 < min(gaps[2:]) < d_s, (name, gaps)  # Sect. 4 acts on links 3 … n
         assert min(gaps) > 0 and not polygon.covers(shapely.Point(0, 0)), (name, gaps)
     assert np.linalg.norm(CASES["straight_outward"].targets[0]) == REACH
@@ -253,7 +253,9 @@ def test_a_straight_arm_without_damping_steps_finitely():
     scene = _scene(CASES["straight_inward"], limits=4 * np.pi)
     params = dataclasses.replace(PARAMS, damping=jnp.asarray(0.0, F64))
     vertices, active = scene.obstacles.vertices, scene.obstacles.active
-    theta_next, info = _step(scene.arm, vertices, active, scene.theta0, scene.targets[0], scene.targets[1], params, "pseudoinverse")
+    theta_next, info = _step(
+        scene.arm, vertices, active, scene.theta0, scene.targets[0], scene.targets[1], params, "pseudoinverse"
+    )
     assert _all_finite((theta_next, info))
 
 

@@ -4,15 +4,13 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from jaxposture.spatial import kinematics as spatial
 from jaxposture.core.linalg import pseudoinverse
+from jaxposture.spatial import kinematics as spatial
 
 
 def _arm(n, seed=0):
     rng = np.random.default_rng(seed)
-    return spatial.SpatialArm(
-        lengths=jnp.asarray(rng.uniform(0.5, 2.0, n)), base=jnp.asarray(rng.normal(size=3))
-    )
+    return spatial.SpatialArm(lengths=jnp.asarray(rng.uniform(0.5, 2.0, n)), base=jnp.asarray(rng.normal(size=3)))
 
 
 def _theta(rng, n, low=0.1, high=np.pi - 0.1):

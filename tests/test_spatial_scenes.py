@@ -18,9 +18,8 @@ import pytest
 from PIL import Image
 
 import jaxposture as jp
-from jaxposture import cli, config
+from jaxposture import cli, config, episode
 from jaxposture.scenarios import spatial as config3d
-from jaxposture import episode
 
 BUILTIN = Path(jp.__file__).parent / "scenes"
 STATIC, DYNAMIC = BUILTIN / "spatial_static.toml", BUILTIN / "spatial_dynamic.toml"
@@ -42,7 +41,10 @@ def episodes():
     for path in (STATIC, DYNAMIC):
         scenario = config.load(path)
         scene, params = config.build_scene(scenario), config.build_params(scenario)
-        out[path.stem] = scenario, {m: episode.jitted_rollout(scene, params, method=m) for m in ("posture", "pseudoinverse")}
+        out[path.stem] = (
+            scenario,
+            {m: episode.jitted_rollout(scene, params, method=m) for m in ("posture", "pseudoinverse")},
+        )
     return out
 
 
@@ -132,9 +134,22 @@ def check_npz(npz, scenario):
 
 
 def check_metrics(metrics, npz, scenario):
-    planar_keys = ["scenario", "min_clearance", "max_tracking_error", "collision_free", "first_contact_step",
-                   "steps", "wall_time_s", "max_joint_speed", "first_unreachable_step", "arm_length",
-                   "link_lengths", "link_radius", "dt", *config.SCHEMA["controller"]]
+    planar_keys = [
+        "scenario",
+        "min_clearance",
+        "max_tracking_error",
+        "collision_free",
+        "first_contact_step",
+        "steps",
+        "wall_time_s",
+        "max_joint_speed",
+        "first_unreachable_step",
+        "arm_length",
+        "link_lengths",
+        "link_radius",
+        "dt",
+        *config.SCHEMA["controller"],
+    ]
     assert set(planar_keys) <= set(metrics)
     assert metrics["collision_free"] is True and metrics["first_contact_step"] is None
     assert metrics["steps"] == scenario.steps and metrics["arm_length"] == pytest.approx(scenario.reach)
@@ -161,7 +176,13 @@ def test_run_draws_the_3d_figures(episodes, tmp_path):
     out = tmp_path / "dynamic"
     code, _, stderr = run_cli("run", DYNAMIC, "--out", out)
     assert code == 0, stderr
-    assert sorted(p.name for p in out.iterdir()) == ["episode.gif", "metrics.json", "metrics.png", "snapshots.png", "trajectory.npz"]
+    assert sorted(p.name for p in out.iterdir()) == [
+        "episode.gif",
+        "metrics.json",
+        "metrics.png",
+        "snapshots.png",
+        "trajectory.npz",
+    ]
     check_npz(dict(np.load(out / "trajectory.npz")), scenario)
     # Sizes as the figures are laid out (inches × dpi 130), and images with content: many
     # colours and not one flat background.
@@ -190,7 +211,10 @@ def replace_line(text, key, line):
     return new
 
 
-OCTAHEDRON = "vertices = [[6.3, 1.15, 5.2], [4.3, 1.15, 5.2], [5.3, 2.15, 5.2], [5.3, 0.15, 5.2], [5.3, 1.15, 6.2], [5.3, 1.15, 4.2]]"
+OCTAHEDRON = (
+    "vertices = [[6.3, 1.15, 5.2], [4.3, 1.15, 5.2], [5.3, 2.15, 5.2], [5.3, 0.15, 5.2], [5.3, 1.15, 6.2], "
+    "[5.3, 1.15, 4.2]]"
+)
 
 
 @pytest.mark.parametrize(
@@ -200,24 +224,44 @@ OCTAHEDRON = "vertices = [[6.3, 1.15, 5.2], [4.3, 1.15, 5.2], [5.3, 2.15, 5.2], 
         ("dimension", "dimension = 2", "arm.base", "expected 2 values, got 3"),
         ("vertices", "vertices = [[0, 0, 9], [1, 0, 9], [0, 1, 9], [1, 1, 9]]", "obstacles[0].vertices", "coplanar"),
         ("vertices", "vertices = [[0, 0, 9], [1, 0, 9], [0, 1, 9]]", "obstacles[0].vertices", "4 to 64 points"),
-        ("vertices", "vertices = [[6.3, 1.15, 5.2], [4.3, 1.15], [5.3, 2.15, 5.2], [5.3, 1.15, 6.2]]",
-         "obstacles[0].vertices[1]", "expected 3 values"),
+        (
+            "vertices",
+            "vertices = [[6.3, 1.15, 5.2], [4.3, 1.15], [5.3, 2.15, 5.2], [5.3, 1.15, 6.2]]",
+            "obstacles[0].vertices[1]",
+            "expected 3 values",
+        ),
         ("velocity", "velocity = [-1.0, 0.0]", "obstacles[0].velocity", "expected 3 values"),
         ("vertices", "vertices = [[-1, -1, -1], [1, -1, -1], [0, 1, -1], [0, 0, 1]]", "obstacles[0].vertices", "base"),
-        ("waypoints", "waypoints = [[7.355767, 0.421161, 2.661496], [0.0, 0.0, 12.0]]", "path.waypoints[1]",
-         "beyond the arm's reach 9.4"),
+        (
+            "waypoints",
+            "waypoints = [[7.355767, 0.421161, 2.661496], [0.0, 0.0, 12.0]]",
+            "path.waypoints[1]",
+            "beyond the arm's reach 9.4",
+        ),
         ("waypoints", "waypoints = [[7.355767, 0.421161], [4.8, 2.4]]", "path.waypoints[0]", "expected 3 values"),
         ("waypoints", "waypoints = [[7.0, 0.421161, 2.661496]]", "path.waypoints[0]", "initial end-effector"),
         ("base", "base = [nan, 0.0, 0.0]", "arm.base[0]", "finite"),
         ("base", "base = [0.0, 0.0]", "arm.base", "expected 3 values"),
-        ("initial_angles_deg", "initial_angles_deg = [0, 20, 10, 25, 0, 20, -20, 15]", "arm.initial_angles_deg[0]",
-         "expected a list"),
+        (
+            "initial_angles_deg",
+            "initial_angles_deg = [0, 20, 10, 25, 0, 20, -20, 15]",
+            "arm.initial_angles_deg[0]",
+            "expected a list",
+        ),
         ("method", 'method = "rrt-connect"', "controller.method", "velocity-damper"),
-        ("lengths", "lengths = [1.8, 1.6, 1.4, 1.2, 1.0, 0.9, 0.8, 0.7]\n"
-         "joint_limits_deg = [[[-90, 90], [-30, 10]]]", "arm.joint_limits_deg", "expected 8 values"),
-        ("lengths", "lengths = [1.8, 1.6, 1.4, 1.2, 1.0, 0.9, 0.8, 0.7]\njoint_limits_deg = "
-         + str([[[-90, 90], [-90, 90]]] * 7 + [[[-90, 90], [-5, 5]]]), "arm.initial_angles_deg[7][1]",
-         "outside its joint limits"),
+        (
+            "lengths",
+            "lengths = [1.8, 1.6, 1.4, 1.2, 1.0, 0.9, 0.8, 0.7]\njoint_limits_deg = [[[-90, 90], [-30, 10]]]",
+            "arm.joint_limits_deg",
+            "expected 8 values",
+        ),
+        (
+            "lengths",
+            "lengths = [1.8, 1.6, 1.4, 1.2, 1.0, 0.9, 0.8, 0.7]\njoint_limits_deg = "
+            + str([[[-90, 90], [-90, 90]]] * 7 + [[[-90, 90], [-5, 5]]]),
+            "arm.initial_angles_deg[7][1]",
+            "outside its joint limits",
+        ),
     ],
 )
 def test_3d_refusals_exit_2_with_one_line_naming_the_key(tmp_path, key, line, names, fragment):
@@ -238,8 +282,11 @@ def test_3d_refusals_exit_2_with_one_line_naming_the_key(tmp_path, key, line, na
 
 
 def test_joint_limits_in_3d_are_read_in_degrees():
-    text = replace_line(spatial_text(), "lengths", "lengths = [1.8, 1.6, 1.4, 1.2, 1.0, 0.9, 0.8, 0.7]\n"
-                        "joint_limits_deg = " + str([[[-90, 90], [-60, 60]]] * 8))
+    text = replace_line(
+        spatial_text(),
+        "lengths",
+        "lengths = [1.8, 1.6, 1.4, 1.2, 1.0, 0.9, 0.8, 0.7]\njoint_limits_deg = " + str([[[-90, 90], [-60, 60]]] * 8),
+    )
     import tomllib
 
     scenario = config.parse(tomllib.loads(text))
@@ -260,8 +307,9 @@ def short_dynamic(tmp_path_factory):
 
 def test_sweep_runs_a_3d_scene(short_dynamic, tmp_path):
     out = tmp_path / "sweep"
-    code, stdout, stderr = run_cli("sweep", short_dynamic, "--safe-distance", "0.3:0.7:2", "--rotation-step", "10",
-                                   "--out", out, "--no-figures")
+    code, stdout, stderr = run_cli(
+        "sweep", short_dynamic, "--safe-distance", "0.3:0.7:2", "--rotation-step", "10", "--out", out, "--no-figures"
+    )
     assert code == 0, stderr
     summary = json.loads((out / "sweep.json").read_text())
     assert summary["axes"] == {"safe_distance": [0.3, 0.7], "rotation_step_deg": [10.0]}

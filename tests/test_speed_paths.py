@@ -15,8 +15,7 @@ import pytest
 from shapely.geometry import MultiPoint
 
 from jaxposture.core import numerics
-from jaxposture.planar import geometry
-from jaxposture.planar import posture
+from jaxposture.planar import geometry, posture
 
 
 def _pairs(n=3000, seed=0, vertices=8):
@@ -24,7 +23,9 @@ def _pairs(n=3000, seed=0, vertices=8):
     rng = np.random.default_rng(seed)
     polys = []
     for _ in range(n):
-        hull = np.asarray(MultiPoint(rng.normal(size=(rng.integers(3, vertices + 1), 2))).convex_hull.exterior.coords)[:-1]
+        hull = np.asarray(MultiPoint(rng.normal(size=(rng.integers(3, vertices + 1), 2))).convex_hull.exterior.coords)[
+            :-1
+        ]
         hull = hull[::-1] if rng.random() < 0.5 else hull
         polys.append(np.concatenate([hull, np.repeat(hull[-1:], vertices - len(hull), 0)]))
     p0 = rng.normal(size=(n, 2)) * 1.5
@@ -58,16 +59,20 @@ def _per_polygon(fn, p0, p1, vertices, rows):
 
 
 def _both_ways(fn):
-    return jax.jit(jax.vmap(lambda a, b, v: (_per_polygon(fn, a, b, v, None), _per_polygon(fn, a, b, v, geometry.edge_rows(v))),
-                            in_axes=(0, 0, None)))
+    return jax.jit(
+        jax.vmap(
+            lambda a, b, v: (_per_polygon(fn, a, b, v, None), _per_polygon(fn, a, b, v, geometry.edge_rows(v))),
+            in_axes=(0, 0, None),
+        )
+    )
 
 
 def test_edge_rows_give_the_same_values():
     """The edge rows are only a faster route: the same values, up to the rounding of a row made in
     a kernel of its own (XLA may then contract a multiply-add differently; a moment of size up to
-    11 here is at most 9e-16 apart, an ulp or so). (Derivatives cannot differ: the JVP rules take the rows' value only, and
-    differentiate closed forms of the vertices.) Four zero-length segments and twenty segments,
-    each against the same 24 polygons."""
+    11 here is at most 9e-16 apart, an ulp or so). (Derivatives cannot differ: the JVP rules take
+    the rows' value only, and differentiate closed forms of the vertices.) Four zero-length
+    segments and twenty segments, each against the same 24 polygons."""
     p0, p1, V = _pairs(n=120, seed=3, vertices=4)
     pick = np.r_[0:4, 100:120]  # _pairs makes its first 100 segments points
     p0, p1, V = p0[pick], p1[pick], V[pick]

@@ -6,11 +6,11 @@ import numpy as np
 import pytest
 
 from jaxposture import cli, compare, config
-from jaxposture.scenarios import spatial as config3d
+from jaxposture.rollout import rollout
 from jaxposture.scenarios import families as suite
+from jaxposture.scenarios import spatial as config3d
 from jaxposture.spatial.geometry import pad_polyhedra, translate_polyhedron
 from jaxposture.spatial.geometry import signed_distance as signed_distance3d
-from jaxposture.rollout import rollout
 
 LINKS, STEPS, SCENES = 6, 40, 3
 SIZES = (10, 24, 16, 24)  # vertices, edges, faces, directions: the most a hull of 10 points can have
@@ -78,8 +78,24 @@ def test_compare_on_a_3d_family_is_what_single_rollouts_give():
 
 
 def test_cli_compare_takes_3d_families(tmp_path, capsys):
-    code = cli.main(["compare", "--family", "corridor3d", "--scenes", "1", "--links", "4", "--steps", "10",
-                     "--method", "pseudoinverse", "--out", str(tmp_path / "c"), "--no-figures"])
+    code = cli.main(
+        [
+            "compare",
+            "--family",
+            "corridor3d",
+            "--scenes",
+            "1",
+            "--links",
+            "4",
+            "--steps",
+            "10",
+            "--method",
+            "pseudoinverse",
+            "--out",
+            str(tmp_path / "c"),
+            "--no-figures",
+        ]
+    )
     assert code == 0
     table = (tmp_path / "c" / "compare.md").read_text()
     assert "| corridor3d | pseudoinverse |" in table

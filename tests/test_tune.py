@@ -6,15 +6,14 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 import pytest
+from _shapes import quadrilaterals
 
 from jaxposture import config, tune
-from jaxposture.scenarios import families as suite
-from jaxposture.planar.kinematics import joint_positions
 from jaxposture.arms import clearance
 from jaxposture.batch import stack
 from jaxposture.cli.tune import run_tune
-
-from _shapes import quadrilaterals
+from jaxposture.planar.kinematics import joint_positions
+from jaxposture.scenarios import families as suite
 
 STEPS = 20
 
@@ -92,7 +91,12 @@ def _with_square(scenario, gap):
 @pytest.mark.parametrize("gap", [0.0, -0.05])  # link 3 exactly touching a square, and 0.05 inside one
 def test_gradient_finite_at_contact(gap):
     scenes, base = _problem(_with_square(_tiny(0), gap))
-    c0 = clearance(jax.tree.map(lambda x: x[0], scenes.arm), scenes.theta0[0], scenes.obstacles.vertices[0], scenes.obstacles.active[0])
+    c0 = clearance(
+        jax.tree.map(lambda x: x[0], scenes.arm),
+        scenes.theta0[0],
+        scenes.obstacles.vertices[0],
+        scenes.obstacles.active[0],
+    )
     assert float(c0) == pytest.approx(gap, abs=1e-9)  # the link really touches / penetrates
     value, grad = _value_and_grad(tune.to_raw(base), scenes, base, base.safe_distance)
     assert np.isfinite(float(value))

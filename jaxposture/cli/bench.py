@@ -30,38 +30,57 @@ def command(args: argparse.Namespace) -> int:
     progress(f"Python loop over {loop_arms} arms")
     loop = bench.python_loop(scenario, loop_arms, min(args.steps, 25))
     device = jax_device()
-    print(f"{scenario.name}: {scenario.lengths.size} links, {len(scenario.obstacles)} obstacles, float32, "
-          f"clearance every step; {device}")
+    print(
+        f"{scenario.name}: {scenario.lengths.size} links, {len(scenario.obstacles)} obstacles, float32, "
+        f"clearance every step; {device}"
+    )
     print(f"{'batch':>7} {'arm-steps/s':>13} {'compile s':>10} {'vs loop':>8}")
     for r in rows:
-        print(f"{r['batch']:>7} {r['arm_steps_per_s']:>13,.0f} {r['compile_s']:>10.2f} "
-              f"{r['arm_steps_per_s'] / loop['arm_steps_per_s']:>7.0f}×")
+        print(
+            f"{r['batch']:>7} {r['arm_steps_per_s']:>13,.0f} {r['compile_s']:>10.2f} "
+            f"{r['arm_steps_per_s'] / loop['arm_steps_per_s']:>7.0f}×"
+        )
     print(f"Python loop over arms of the single-arm step: {loop['arm_steps_per_s']:,.0f} arm-steps/s")
-    print(f"one jitted posture_step from Python: median {latency['step_latency_us']:.0f} µs, "
-          f"p90 {latency['step_latency_p90_us']:.0f} µs")
+    print(
+        f"one jitted posture_step from Python: median {latency['step_latency_us']:.0f} µs, "
+        f"p90 {latency['step_latency_p90_us']:.0f} µs"
+    )
     if args.figure:
         from .. import plotting
 
         plotting.plot_throughput(
-            args.figure, [r["batch"] for r in rows], [r["arm_steps_per_s"] for r in rows],
+            args.figure,
+            [r["batch"] for r in rows],
+            [r["arm_steps_per_s"] for r in rows],
             loop_arm_steps_per_s=loop["arm_steps_per_s"],
             title=f"{scenario.name} on {device}: batched rollouts against a Python loop",
         )
     if args.json:
         last = rows[-1]
-        print(json.dumps({
-            "batch": last["batch"], "steps": last["steps"], "arm_steps_per_s": last["arm_steps_per_s"],
-            "compile_s": last["compile_s"], **latency, "loop_arm_steps_per_s": loop["arm_steps_per_s"],
-            "device": device, "rows": rows,
-        }))
+        print(
+            json.dumps(
+                {
+                    "batch": last["batch"],
+                    "steps": last["steps"],
+                    "arm_steps_per_s": last["arm_steps_per_s"],
+                    "compile_s": last["compile_s"],
+                    **latency,
+                    "loop_arm_steps_per_s": loop["arm_steps_per_s"],
+                    "device": device,
+                    "rows": rows,
+                }
+            )
+        )
     return 0
 
 
 def add_parser(sub) -> None:
     be = sub.add_parser(
-        "bench", help="arm-steps per second by batch size, compile time, step latency",
+        "bench",
+        help="arm-steps per second by batch size, compile time, step latency",
         description="Time batched rollouts of a scenario on this machine against a Python loop over arms, "
-                    "and one on-line control step; every figure is measured in this run.")
+        "and one on-line control step; every figure is measured in this run.",
+    )
     be.add_argument("config", nargs="?", help="scenario TOML (default: the built-in Fig. 5 scene)")
     be.add_argument("--batch", type=int, help="one batch size (default: 1, 64, 1024, 4096, 16384)")
     be.add_argument("--steps", type=int, default=100, help="steps per timed rollout (default 100)")

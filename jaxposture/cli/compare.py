@@ -26,13 +26,19 @@ def _defeat_figures(folder: Path, lost: dict, seed: int, links: int, steps: int)
             m, a = result.metrics, result.arrays
             verdict = "collision-free" if m["collision_free"] else f"contact at step {m['first_contact_step']}"
             title = f"{scenario.name}, {method}: {verdict}, max tracking error {m['max_tracking_error']:.1e}"
-            options = {} if scenario.dimension == 3 else {"link_radius": m["link_radius"] or None}
-            plotting.plot_snapshots(folder / f"defeat_{family}_{method}.png", a["joints"], a["obstacles"], a["active"],
-                                    a["target"], title=title, **options)
+            plotting.plot_snapshots(
+                folder / f"defeat_{family}_{method}.png",
+                a["joints"],
+                a["obstacles"],
+                a["active"],
+                a["target"],
+                title=title,
+                link_radius=m["link_radius"] or None,
+            )
 
 
 def command(args: argparse.Namespace) -> int:
-    families = tuple(args.family) if args.family else (suite.SPATIAL_FAMILIES if args.dimension == 3 else suite.FAMILIES)
+    families = tuple(args.family) if args.family else suite.families(args.dimension)
     for f in families:
         if f not in suite.ALL_FAMILIES:
             raise ConfigError(f"--family: unknown family {f!r} (valid: {', '.join(suite.ALL_FAMILIES)})")
@@ -53,30 +59,46 @@ def command(args: argparse.Namespace) -> int:
         (folder / "compare.json").write_text(json.dumps({"rows": rows, "posture_defeated": lost}, indent=1) + "\n")
         if args.no_figures:
             return
-        plotting.plot_compare(folder / "compare.png", rows,
-                              title=f"{args.scenes} held-out scenes per family, {args.links} links, "
-                                    f"{args.steps} steps: success and clearance by method")
+        plotting.plot_compare(
+            folder / "compare.png",
+            rows,
+            title=f"{args.scenes} held-out scenes per family, {args.links} links, "
+            f"{args.steps} steps: success and clearance by method",
+        )
         _defeat_figures(folder, lost, seed, args.links, args.steps)
 
     write_atomically(out, write)
     print(table, end="")
     for family, case in lost.items():
         if case is not None:
-            print(f"{family}: the paper's method fails on {family}-{args.links}-{seed + case[0]}, where {case[1]} succeeds")
+            print(
+                f"{family}: the paper's method fails on {family}-{args.links}-{seed + case[0]}, "
+                f"where {case[1]} succeeds"
+            )
     print(f"wrote {out}/")
     return 0
 
 
 def add_parser(sub) -> None:
     co = sub.add_parser(
-        "compare", help="every null-space method on random scene families, batched",
+        "compare",
+        help="every null-space method on random scene families, batched",
         description="Run every registered method (or those given with --method) on seeded random scenes, each "
-                    "family batched into one program, and print success, clearance, tracking and speed per method.")
-    co.add_argument("--family", action="append",
-                    help="clutter, corridor, crossing, or the 3-D clutter3d, corridor3d, crossing3d "
-                         "(repeatable; default: every family of --dimension)")
-    co.add_argument("--dimension", type=int, choices=(2, 3), default=2,
-                    help="without --family: the planar families (2, default) or the 3-D ones (3)")
+        "family batched into one program, and print success, clearance, tracking and speed per method.",
+    )
+    co.add_argument(
+        "--family",
+        action="append",
+        help="clutter, corridor, crossing, or the 3-D clutter3d, corridor3d, crossing3d "
+        "(repeatable; default: every family of --dimension)",
+    )
+    co.add_argument(
+        "--dimension",
+        type=int,
+        choices=(2, 3),
+        default=2,
+        help="without --family: the planar families (2, default) or the 3-D ones (3)",
+    )
     co.add_argument("--scenes", type=int, default=100, help="scenes per family (default 100)")
     co.add_argument("--links", type=int, default=10, help="links per arm (default 10)")
     co.add_argument("--steps", type=int, default=400, help="control steps per scene (default 400)")

@@ -20,9 +20,12 @@ def write_figures(folder: Path, result: RunResult, title: str) -> None:
     from .. import plotting
 
     a, m = result.arrays, result.metrics
-    plotting.plot_snapshots(folder / "snapshots.png", a["joints"], a["obstacles"], a["active"], a["target"], title=title)
-    plotting.plot_metrics(folder / "metrics.png", a["clearance"], a["tracking_error"], m["safe_distance"], dt=m["dt"],
-                          title=title)
+    plotting.plot_snapshots(
+        folder / "snapshots.png", a["joints"], a["obstacles"], a["active"], a["target"], title=title
+    )
+    plotting.plot_metrics(
+        folder / "metrics.png", a["clearance"], a["tracking_error"], m["safe_distance"], dt=m["dt"], title=title
+    )
     plotting.animate(folder / "episode.gif", a["joints"], a["obstacles"], a["active"], a["target"], title=title)
 
 
@@ -33,8 +36,10 @@ def run_scenario(
     progress: Callable[[str], None] = lambda message: None,
 ) -> RunResult:
     """Simulate and write ``out``/trajectory.npz, metrics.json and (optionally) figures."""
-    progress(f"rolling out {scenario.name} ({scenario.steps} steps, {scenario.lengths.size} links, "
-             f"{len(scenario.obstacles)} obstacles)")
+    progress(
+        f"rolling out {scenario.name} ({scenario.steps} steps, {scenario.lengths.size} links, "
+        f"{len(scenario.obstacles)} obstacles)"
+    )
     result = simulate(scenario)
     progress(f"rolled out in {result.metrics['wall_time_s']:.2f} s")
 
@@ -56,11 +61,15 @@ def command(args: argparse.Namespace) -> int:
     out = Path(args.out) if args.out else Path("runs") / (scenario.name or "scenario")
     result = run_scenario(scenario, out, figures=not args.no_figures, progress=progress)
     m = result.metrics
-    verdict = "collision-free" if m["collision_free"] else f"CONTACT first at step {m['first_contact_step']} of {m['steps']}"
+    verdict = (
+        "collision-free" if m["collision_free"] else f"CONTACT first at step {m['first_contact_step']} of {m['steps']}"
+    )
     print(f"{scenario.name}: {m['method']} — {verdict}")
     print(f"  min clearance       {m['min_clearance']:.4f} (d_s = {m['safe_distance']:g})")
-    print(f"  max tracking error  {m['max_tracking_error']:.3e} "
-          f"({m['max_tracking_error'] / m['arm_length']:.1e} of the arm's length)")
+    print(
+        f"  max tracking error  {m['max_tracking_error']:.3e} "
+        f"({m['max_tracking_error'] / m['arm_length']:.1e} of the arm's length)"
+    )
     if m["first_unreachable_step"] is not None:
         print(f"  OUT OF REACH        the target leaves the arm's reach from step {m['first_unreachable_step']}")
     print(f"  wall time           {m['wall_time_s']:.2f} s ({m['steps']} steps, compile included)")
@@ -70,13 +79,17 @@ def command(args: argparse.Namespace) -> int:
 
 def add_parser(sub) -> None:
     run = sub.add_parser(
-        "run", help="run one scenario; write its trajectory, metrics and figures",
+        "run",
+        help="run one scenario; write its trajectory, metrics and figures",
         description="Roll out one scenario file and write trajectory.npz, metrics.json, snapshots.png, "
-                    "metrics.png and episode.gif into a folder.")
+        "metrics.png and episode.gif into a folder.",
+    )
     run.add_argument("config", nargs="?", help="scenario TOML (default: the built-in Fig. 5 scene)")
     run.add_argument("--out", help="output folder (default: runs/<scenario name>)")
     run.add_argument("--method", help="null-space method, overriding controller.method (see `jaxposture compare`)")
     run.add_argument("--safe-distance", type=float, help="d_s, overriding controller.safe_distance")
-    run.add_argument("--rotation-step", type=float, metavar="DEG", help="Δω in degrees, overriding controller.rotation_step_deg")
+    run.add_argument(
+        "--rotation-step", type=float, metavar="DEG", help="Δω in degrees, overriding controller.rotation_step_deg"
+    )
     run.add_argument("--no-figures", action="store_true", help="write only trajectory.npz and metrics.json")
     run.set_defaults(func=command)

@@ -39,20 +39,25 @@ def command(args: argparse.Namespace) -> int:
             "method": scenario.controller["method"],
             "steps": scenario.steps,
             "axes": {k: v.tolist() for k, v in result["axes"].items()},
-            "cells": {k: result[k].tolist() for k in ("collision_free", "min_clearance", "max_tracking_error", "tracking_ok")},
+            "cells": {
+                k: result[k].tolist() for k in ("collision_free", "min_clearance", "max_tracking_error", "tracking_ok")
+            },
         }
         (folder / "sweep.json").write_text(json.dumps(summary) + "\n")
         if not args.no_figures and len(axes) == 2:
             from .. import plotting
 
             plotting.plot_heatmaps(
-                folder / "heatmaps.png", result["axes"]["rotation_step_deg"], result["axes"]["safe_distance"],
+                folder / "heatmaps.png",
+                result["axes"]["rotation_step_deg"],
+                result["axes"]["safe_distance"],
                 {
                     "collision-free": result["collision_free"],
                     "min clearance [length]": result["min_clearance"],
                     "max tracking error [length]": result["max_tracking_error"],
                 },
-                x_label="Δω [deg]", y_label="d_s [length]",
+                x_label="Δω [deg]",
+                y_label="d_s [length]",
                 title=f"{scenario.name}: where the {scenario.controller['method']} controller stays safe",
             )
 
@@ -65,15 +70,24 @@ def command(args: argparse.Namespace) -> int:
 
 def add_parser(sub) -> None:
     sw = sub.add_parser(
-        "sweep", help="a d_s × Δω grid (and more) over one scenario, batched",
+        "sweep",
+        help="a d_s × Δω grid (and more) over one scenario, batched",
         description="Run every cell of a grid of controller values on one scenario as one compiled, batched "
-                    "program; write sweep.npz, sweep.json and heatmaps.png.")
+        "program; write sweep.npz, sweep.json and heatmaps.png.",
+    )
     sw.add_argument("config", help="scenario TOML")
     sw.add_argument("--safe-distance", required=True, metavar="START:STOP:NUM", help="d_s values (or one number)")
-    sw.add_argument("--rotation-step", required=True, metavar="START:STOP:NUM", help="Δω values in degrees (or one number)")
-    sw.add_argument("--param", action="append", default=[], metavar="NAME=START:STOP:NUM",
-                    help="sweep a further controller key or method setting too (repeatable), e.g. "
-                         "null_space_gain=0.5:1:3 or, for the velocity damper, stop_fraction=0.1:0.5:5")
+    sw.add_argument(
+        "--rotation-step", required=True, metavar="START:STOP:NUM", help="Δω values in degrees (or one number)"
+    )
+    sw.add_argument(
+        "--param",
+        action="append",
+        default=[],
+        metavar="NAME=START:STOP:NUM",
+        help="sweep a further controller key or method setting too (repeatable), e.g. "
+        "null_space_gain=0.5:1:3 or, for the velocity damper, stop_fraction=0.1:0.5:5",
+    )
     sw.add_argument("--chunk", type=int, help="cells per compiled call (default: all at once)")
     sw.add_argument("--out", help="output folder (default: runs/<scenario name>_sweep)")
     sw.add_argument("--no-figures", action="store_true", help="write only sweep.npz and sweep.json")

@@ -11,9 +11,8 @@ import jax
 import jax.numpy as jnp
 
 from .. import plotting, scenarios
-from ..scenarios import ConfigError, Scenario
+from ..scenarios import ConfigError, Scenario, stack_scenes
 from ..scenarios import families as suite
-from ..scenarios.families import stack_scenes
 from ..tune import Weights, evaluate, file_values, optimizer, truncate, tune
 from .common import progress
 from .files import write_atomically
@@ -43,36 +42,46 @@ def run_tune(
     method = scenario.controller["method"]
     n = scenario.lengths.size
     short = min(scenario.steps, 200)
-    spatial = scenario.dimension == 3
-    families = suite.SPATIAL_FAMILIES if spatial else suite.FAMILIES  # a family of the scenario's dimension
+    families = suite.families(scenario.dimension)  # a family of the scenario's dimension
     if family is not None:
         if family not in families:
-            raise ConfigError(f"--family: unknown family {family!r} for a {scenario.dimension}-D scenario "
-                                     f"(valid: {', '.join(families)})")
+            raise ConfigError(
+                f"--family: unknown family {family!r} for a {scenario.dimension}-D scenario "
+                f"(valid: {', '.join(families)})"
+            )
         if scenes < 2:
             raise ConfigError(f"--scenes: need at least 2 (train and test), got {scenes}")
-        pool = [s.with_controller(**{k: v for k, v in scenario.controller.items() if k != "method"})
-                for s in suite.make_family(family, scenes, seed=seed, num_links=n, steps=short)]
+        pool = [
+            s.with_controller(**{k: v for k, v in scenario.controller.items() if k != "method"})
+            for s in suite.make_family(family, scenes, seed=seed, num_links=n, steps=short)
+        ]
         split = max(1, min(scenes - 1, round(0.75 * scenes)))
         train, test = pool[:split], pool[split:]
         held_out = f"{len(test)} held-out {family} scenes (seeds {seed + split}…{seed + scenes - 1}, {short} steps)"
     else:
         check = families[0]  # clutter or clutter3d
         train = [scenario]
-        test = [s.with_controller(**{k: v for k, v in scenario.controller.items() if k != "method"})
-                for s in suite.make_family(check, 4, seed=1000 + seed, num_links=n, steps=short)]
+        test = [
+            s.with_controller(**{k: v for k, v in scenario.controller.items() if k != "method"})
+            for s in suite.make_family(check, 4, seed=1000 + seed, num_links=n, steps=short)
+        ]
         held_out = f"{len(test)} held-out {check} scenes (seeds {1000 + seed}…{1003 + seed}, {short} steps, {n} links)"
     base = scenarios.build_params(scenario, dtype)
     batch = truncate(stack_scenes(train, base.safe_distance.dtype), train_steps)
-    progress(f"tuning on {len(train)} scene(s) × {batch.num_steps} steps, {iterations} iterations of {optimizer_name} (lr {learning_rate:g})")
+    progress(
+        f"tuning on {len(train)} scene(s) × {batch.num_steps} steps, {iterations} iterations of {optimizer_name} "
+        f"(lr {learning_rate:g})"
+    )
 
     def report(i, value, values):
         shown = ", ".join(f"{k}={v:.4g}" for k, v in values.items())
         progress(f"iteration {i:>3}/{iterations}: loss {value:.5g}  ({shown})")
 
     result = tune(batch, base, iterations, optimizer(optimizer_name, learning_rate), weights, method, report)
-    progress(f"tuned in {result.wall_s:.1f} s (compile included); keeping iteration {result.best_iteration} "
-             f"(lowest training loss); evaluating on {held_out}")
+    progress(
+        f"tuned in {result.wall_s:.1f} s (compile included); keeping iteration {result.best_iteration} "
+        f"(lowest training loss); evaluating on {held_out}"
+    )
     before = evaluate(test, base, method)
     after = evaluate(test, result.params, method)
     tuned_values = file_values(result.params)
@@ -80,19 +89,34 @@ def run_tune(
 
     def write(folder: Path) -> None:
         (folder / "tuned.toml").write_text(scenarios.to_toml(tuned_scenario))
-        history = {"loss": result.loss, "params": result.history, "weights": weights._asdict(),
-                   "train_scenes": [s.name for s in train], "train_steps": batch.num_steps,
-                   "best_iteration": result.best_iteration,
-                   "held_out": {"scenes": [s.name for s in test], "defaults": before, "tuned": after}}
+        history = {
+            "loss": result.loss,
+            "params": result.history,
+            "weights": weights._asdict(),
+            "train_scenes": [s.name for s in train],
+            "train_steps": batch.num_steps,
+            "best_iteration": result.best_iteration,
+            "held_out": {"scenes": [s.name for s in test], "defaults": before, "tuned": after},
+        }
         (folder / "history.json").write_text(json.dumps(history, indent=2) + "\n")
-        plotting.plot_loss(folder / "loss.png", result.loss,
-                  f"{scenario.name}: training loss falls as {optimizer_name} tunes the gains "
-                  f"({len(train)} scene{'s' if len(train) > 1 else ''}, {batch.num_steps} steps)")
+        plotting.plot_loss(
+            folder / "loss.png",
+            result.loss,
+            f"{scenario.name}: training loss falls as {optimizer_name} tunes the gains "
+            f"({len(train)} scene{'s' if len(train) > 1 else ''}, {batch.num_steps} steps)",
+        )
 
     write_atomically(Path(out), write)
-    return {"before": before, "after": after, "defaults": file_values(base), "tuned": tuned_values,
-            "held_out": held_out, "wall_s": result.wall_s, "loss": result.loss,
-            "best_iteration": result.best_iteration}
+    return {
+        "before": before,
+        "after": after,
+        "defaults": file_values(base),
+        "tuned": tuned_values,
+        "held_out": held_out,
+        "wall_s": result.wall_s,
+        "loss": result.loss,
+        "best_iteration": result.best_iteration,
+    }
 
 
 def command(args: argparse.Namespace) -> int:
@@ -101,13 +125,24 @@ def command(args: argparse.Namespace) -> int:
     scenario = scenarios.load(args.config)
     out = Path(args.out) if args.out else Path("runs") / f"{scenario.name or 'scenario'}_tune"
     report = run_tune(
-        scenario, out, family=args.family, scenes=args.scenes, iterations=args.iterations,
-        learning_rate=args.learning_rate, optimizer_name=args.optimizer, train_steps=args.train_steps,
-        seed=args.seed, dtype=jnp.float64, progress=progress,
+        scenario,
+        out,
+        family=args.family,
+        scenes=args.scenes,
+        iterations=args.iterations,
+        learning_rate=args.learning_rate,
+        optimizer_name=args.optimizer,
+        train_steps=args.train_steps,
+        seed=args.seed,
+        dtype=jnp.float64,
+        progress=progress,
     )
     loss = report["loss"]
     best = report["best_iteration"]
-    print(f"{scenario.name}: training loss {loss[0]:.4g} (defaults) → {loss[best]:.4g} at iteration {best} of {len(loss) - 1}, kept ({report['wall_s']:.1f} s, compile included)")
+    print(
+        f"{scenario.name}: training loss {loss[0]:.4g} (defaults) → {loss[best]:.4g} at iteration {best} of "
+        f"{len(loss) - 1}, kept ({report['wall_s']:.1f} s, compile included)"
+    )
     print(f"  {'parameter':<20} {'default':>10} {'tuned':>10}")
     for key, value in report["defaults"].items():
         print(f"  {key:<20} {value:>10.4g} {report['tuned'][key]:>10.4g}")
@@ -121,10 +156,12 @@ def command(args: argparse.Namespace) -> int:
 
 def add_parser(sub) -> None:
     tu = sub.add_parser(
-        "tune", help="tune the controller's gains by gradient descent through episodes (optax)",
+        "tune",
+        help="tune the controller's gains by gradient descent through episodes (optax)",
         description="Differentiate whole episodes with respect to d_s, Δω, the gains and the method's own "
-                    "settings, run an optax optimiser, keep the best iterate and compare it with the defaults "
-                    "on held-out scenes; write tuned.toml, history.json and loss.png.")
+        "settings, run an optax optimiser, keep the best iterate and compare it with the defaults "
+        "on held-out scenes; write tuned.toml, history.json and loss.png.",
+    )
     tu.add_argument("config", help="scenario TOML: its arm and method, and the scene trained on without --family")
     tu.add_argument("--family", help="train on random scenes of this family instead (75/25 train/test split)")
     tu.add_argument("--scenes", type=int, default=8, help="random scenes with --family, train and test (default 8)")

@@ -1,10 +1,9 @@
 """How the package compiles the programs it jits itself (the CLI, batch, compare, tune, bench).
 
-On CPU these programs are hundreds of small elementwise kernels (the unrolled edge loops of
-``geometry``), and XLA:CPU's newer MLIR fusion emitters spend a fixed time on each kernel. Its
-older elemental emitters compiled the package's programs in 0.48–0.88 of the time (0.64 over
-all 13 of ``python experiments/compile_options.py``, which measures both, program by program) and
-ran them in 0.85–1.05 of it, so the package's own jits use them. Functions you ``jax.jit`` yourself keep XLA's defaults; pass
+On CPU these programs are hundreds of small elementwise kernels, on which XLA:CPU's MLIR fusion
+emitters spend a fixed compile time each; its elemental emitters compile them in about two thirds
+of the time and run them as fast (``python experiments/compile_options.py``; docs/performance.md),
+so the package's own jits use them. Functions you ``jax.jit`` yourself keep XLA's defaults; pass
 ``compiler_options=jaxposture.compiler_options()`` to get the same.
 
 Set ``JAXPOSTURE_XLA_EMITTERS=default`` to keep XLA's defaults in the package too. Where the

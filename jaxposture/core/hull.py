@@ -11,11 +11,14 @@ MAX_POINTS = 64  # the hull is brute force over point triples: O(n^4)
 
 def np_cross(a: np.ndarray, b: np.ndarray) -> np.ndarray:
     """Cross product over the last axis (np.cross is slow on small arrays)."""
-    return np.stack([
-        a[..., 1] * b[..., 2] - a[..., 2] * b[..., 1],
-        a[..., 2] * b[..., 0] - a[..., 0] * b[..., 2],
-        a[..., 0] * b[..., 1] - a[..., 1] * b[..., 0],
-    ], axis=-1)
+    return np.stack(
+        [
+            a[..., 1] * b[..., 2] - a[..., 2] * b[..., 1],
+            a[..., 2] * b[..., 0] - a[..., 0] * b[..., 2],
+            a[..., 0] * b[..., 1] - a[..., 1] * b[..., 0],
+        ],
+        axis=-1,
+    )
 
 
 def _polygon_2d(points: np.ndarray, tol: float) -> list[int]:
@@ -23,9 +26,9 @@ def _polygon_2d(points: np.ndarray, tol: float) -> list[int]:
     order = sorted(range(len(points)), key=lambda i: (points[i, 0], points[i, 1]))
 
     def turn(o, a, b):
-        return (points[a, 0] - points[o, 0]) * (points[b, 1] - points[o, 1]) - (
-            points[a, 1] - points[o, 1]
-        ) * (points[b, 0] - points[o, 0])
+        return (points[a, 0] - points[o, 0]) * (points[b, 1] - points[o, 1]) - (points[a, 1] - points[o, 1]) * (
+            points[b, 0] - points[o, 0]
+        )
 
     def chain(indices):
         hull: list[int] = []

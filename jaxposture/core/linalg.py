@@ -47,9 +47,7 @@ def pseudoinverse(J: jax.Array, damping: jax.Array, singular_threshold: jax.Arra
     return J.T @ inv
 
 
-def resolve_rates(
-    J: jax.Array, end_effector_motion: jax.Array, z: jax.Array, params: ControllerParams
-) -> jax.Array:
+def resolve_rates(J: jax.Array, end_effector_motion: jax.Array, z: jax.Array, params: ControllerParams) -> jax.Array:
     """Δθ: (n,) joint step J⁺ẋ_e + s · k_z (I - J⁺J) z (Eq. 3), with |Δθ_i| ≤ max_joint_step.
 
     The paper has s = 1. Here s ∈ [0, 1] is the largest null-space share that keeps every joint
@@ -70,8 +68,9 @@ def resolve_rates(
     return track + share * null
 
 
-def null_space_part(J: jax.Array, step: jax.Array, end_effector_motion: jax.Array, params: ControllerParams
-                    ) -> jax.Array:
+def null_space_part(
+    J: jax.Array, step: jax.Array, end_effector_motion: jax.Array, params: ControllerParams
+) -> jax.Array:
     """z: (k,) = (I - J⁺J)(Δθ - J⁺ẋ_e) / k_z [rad/step], the z for which Eq. 3 gives back Δθ.
 
     :func:`resolve_rates` forms J⁺ẋ_e + s k_z (I - J⁺J) z, which with this z is Δθ exactly when
@@ -84,8 +83,14 @@ def null_space_part(J: jax.Array, step: jax.Array, end_effector_motion: jax.Arra
     return safe_divide(null, params.null_space_gain)
 
 
-def escape_in_null_space(J: jax.Array, J_o: jax.Array, closest: jax.Array, normal: jax.Array,
-                         end_effector_motion: jax.Array, params: ControllerParams) -> jax.Array:
+def escape_in_null_space(
+    J: jax.Array,
+    J_o: jax.Array,
+    closest: jax.Array,
+    normal: jax.Array,
+    end_effector_motion: jax.Array,
+    params: ControllerParams,
+) -> jax.Array:
     """Maciejewski–Klein's z: (m,) from the end-effector Jacobian J: (w, m), the closest point's
     Jacobian J_o: (w, m), its clearance () and unit escape direction (w,); zero beyond d_s."""
     m = J.shape[1]

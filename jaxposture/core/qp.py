@@ -133,19 +133,29 @@ def solve_qp(
         x_tilde = K_inv @ (jnp.einsum("...i,...->i", A, rhos * z - y) + box_scale * (box_rhos * box_z - box_y) - q)
         x = _RELAXATION * x_tilde + (1 - _RELAXATION) * x
         z, y = prox(_RELAXATION * (A @ x_tilde) + (1 - _RELAXATION) * z, y, rhos, lower, upper, give)
-        box_z, box_y = prox(_RELAXATION * box_scale * x_tilde + (1 - _RELAXATION) * box_z, box_y,
-                            box_rhos, box_lower, box_upper, jnp.inf)
+        box_z, box_y = prox(
+            _RELAXATION * box_scale * x_tilde + (1 - _RELAXATION) * box_z,
+            box_y,
+            box_rhos,
+            box_lower,
+            box_upper,
+            jnp.inf,
+        )
         return x, z, y, box_z, box_y
 
     x = -P_inv @ q  # the unconstrained minimiser
-    start = (x, jnp.clip(A @ x, lower, upper), jnp.zeros_like(lower),
-             jnp.clip(box_scale * x, box_lower, box_upper), jnp.zeros_like(box_lower))
+    start = (
+        x,
+        jnp.clip(A @ x, lower, upper),
+        jnp.zeros_like(lower),
+        jnp.clip(box_scale * x, box_lower, box_upper),
+        jnp.zeros_like(box_lower),
+    )
     x, *_ = jax.lax.fori_loop(0, iterations, admm_step, start)
     return x
 
 
-def damper_bounds(d: jax.Array, near: jax.Array, params: ControllerParams, stop_fraction: jax.Array
-                  ) -> jax.Array:
+def damper_bounds(d: jax.Array, near: jax.Array, params: ControllerParams, stop_fraction: jax.Array) -> jax.Array:
     """(n, P) the dampers' right-hand sides ξ_i (d - d_stop) / (d_s - d_stop) for the (n, P)
     clearances d of the pairs marked ``near``; +inf for the others.
 
@@ -159,9 +169,16 @@ def damper_bounds(d: jax.Array, near: jax.Array, params: ControllerParams, stop_
     return jnp.where(near, bound, jnp.inf)
 
 
-def assemble_qp(A_damp: jax.Array, upper_damp: jax.Array, J: jax.Array, theta: jax.Array,
-                joint_limits: jax.Array | None, end_effector_motion: jax.Array, params: ControllerParams,
-                settings: DamperSettings) -> tuple[jax.Array, ...]:
+def assemble_qp(
+    A_damp: jax.Array,
+    upper_damp: jax.Array,
+    J: jax.Array,
+    theta: jax.Array,
+    joint_limits: jax.Array | None,
+    end_effector_motion: jax.Array,
+    params: ControllerParams,
+    settings: DamperSettings,
+) -> tuple[jax.Array, ...]:
     """The QP of one step from its damper rows (A_damp: (R, m), upper_damp: (R,)) and the
     end-effector Jacobian J: (w, m), for m joint coordinates theta (m,) with joint_limits (m, 2)
     or None (planar m = n; spatial m = 2n, theta and limits flattened).
@@ -196,12 +213,20 @@ def assemble_qp(A_damp: jax.Array, upper_damp: jax.Array, J: jax.Array, theta: j
     return P, q, A, lower, upper, low, high, penalty
 
 
-def solve_damper_qp(A_damp: jax.Array, upper_damp: jax.Array, J: jax.Array, theta: jax.Array,
-                    joint_limits: jax.Array | None, end_effector_motion: jax.Array, params: ControllerParams,
-                    settings: DamperSettings) -> jax.Array:
+def solve_damper_qp(
+    A_damp: jax.Array,
+    upper_damp: jax.Array,
+    J: jax.Array,
+    theta: jax.Array,
+    joint_limits: jax.Array | None,
+    end_effector_motion: jax.Array,
+    params: ControllerParams,
+    settings: DamperSettings,
+) -> jax.Array:
     """Δθ_qp: (k,) the step's joint step [rad]: :func:`assemble_qp` solved by :func:`solve_qp`,
     then clipped to the box (which the fixed-iteration solution meets only to tolerance)."""
     P, q, A, lower, upper, low, high, penalty = assemble_qp(
-        A_damp, upper_damp, J, theta, joint_limits, end_effector_motion, params, settings)
+        A_damp, upper_damp, J, theta, joint_limits, end_effector_motion, params, settings
+    )
     step = solve_qp(P, q, A, lower, upper, low, high, penalty, iterations=settings.iterations, rho=settings.rho)
     return jnp.clip(step, low, high)

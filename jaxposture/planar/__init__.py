@@ -15,6 +15,16 @@ DIMENSION = 2
 Arm = PlanarArm
 
 __all__ = [
-    "DIMENSION", "Arm", "PlanarArm", "Obstacles", "joint_positions", "end_effector", "jacobian", "clearance",
-    "posture_velocity", "potential_field_velocity", "maciejewski_klein_velocity", "velocity_damper_velocity",
+    "DIMENSION",
+    "Arm",
+    "PlanarArm",
+    "Obstacles",
+    "joint_positions",
+    "end_effector",
+    "jacobian",
+    "clearance",
+    "posture_velocity",
+    "potential_field_velocity",
+    "maciejewski_klein_velocity",
+    "velocity_damper_velocity",
 ]

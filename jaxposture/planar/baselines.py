@@ -5,7 +5,8 @@
 * Maciejewski–Klein — an escape velocity for the closest point, resolved in the null space by
   task priority (ref. 21).
 
-The velocity damper, a QP per step, is :mod:`jaxposture.planar.damper`. Both here read d_s (where the repulsion starts) and Δω (its strength, in rad per step) from the same
+The velocity damper, a QP per step, is :mod:`jaxposture.planar.damper`. Both here read d_s (where
+the repulsion starts) and Δω (its strength, in rad per step) from the same
 :class:`~jaxposture.core.params.ControllerParams`, so sweeps, batching and tuning treat them alike.
 """
 

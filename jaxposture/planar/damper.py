@@ -16,8 +16,14 @@ from .geometry import edge_rows, escape_terms
 from .kinematics import PlanarArm, jacobian, joint_positions
 
 
-def damper_rows(arm: PlanarArm, theta: jax.Array, vertices: jax.Array, active: jax.Array, params: ControllerParams,
-                settings: DamperSettings | None = None) -> tuple[jax.Array, jax.Array]:
+def damper_rows(
+    arm: PlanarArm,
+    theta: jax.Array,
+    vertices: jax.Array,
+    active: jax.Array,
+    params: ControllerParams,
+    settings: DamperSettings | None = None,
+) -> tuple[jax.Array, jax.Array]:
     """The velocity dampers as rows: (A: (n·P, n), upper: (n·P,)), with A Δθ ≤ upper.
 
     Row i·P + p is -n̂ᵀ J_p for the point h of link i closest to polygon p (J_p: (2, n), only
@@ -48,24 +54,39 @@ def damper_rows(arm: PlanarArm, theta: jax.Array, vertices: jax.Array, active: j
     return rows.reshape(-1, n), damper_bounds(d, near, params, settings.stop_fraction).reshape(-1)
 
 
-def damper_qp(arm: PlanarArm, theta: jax.Array, vertices: jax.Array, active: jax.Array,
-              end_effector_motion: jax.Array, params: ControllerParams, settings: DamperSettings | None = None
-              ) -> tuple[jax.Array, ...]:
+def damper_qp(
+    arm: PlanarArm,
+    theta: jax.Array,
+    vertices: jax.Array,
+    active: jax.Array,
+    end_effector_motion: jax.Array,
+    params: ControllerParams,
+    settings: DamperSettings | None = None,
+) -> tuple[jax.Array, ...]:
     """The step's QP as :func:`~jaxposture.core.qp.solve_qp` arguments (P, q, A, lower, upper,
     box_lower, box_upper, penalty): :func:`damper_rows` put together by :func:`~jaxposture.core.qp.assemble_qp`."""
     settings = _settings(params, settings)
     rows, upper = damper_rows(arm, theta, vertices, active, params, settings)
-    return assemble_qp(rows, upper, jacobian(arm, theta), theta, arm.joint_limits, end_effector_motion, params, settings)
+    return assemble_qp(
+        rows, upper, jacobian(arm, theta), theta, arm.joint_limits, end_effector_motion, params, settings
+    )
 
 
-def velocity_damper_step(arm: PlanarArm, theta: jax.Array, vertices: jax.Array, active: jax.Array,
-                         end_effector_motion: jax.Array, params: ControllerParams,
-                         settings: DamperSettings | None = None) -> jax.Array:
+def velocity_damper_step(
+    arm: PlanarArm,
+    theta: jax.Array,
+    vertices: jax.Array,
+    active: jax.Array,
+    end_effector_motion: jax.Array,
+    params: ControllerParams,
+    settings: DamperSettings | None = None,
+) -> jax.Array:
     """Δθ_qp: (n,) the QP's joint step [rad] (:func:`~jaxposture.core.qp.solve_damper_qp`)."""
     settings = _settings(params, settings)
     rows, upper = damper_rows(arm, theta, vertices, active, params, settings)
-    return solve_damper_qp(rows, upper, jacobian(arm, theta), theta, arm.joint_limits, end_effector_motion, params,
-                           settings)
+    return solve_damper_qp(
+        rows, upper, jacobian(arm, theta), theta, arm.joint_limits, end_effector_motion, params, settings
+    )
 
 
 def _settings(params: ControllerParams, settings: DamperSettings | None) -> DamperSettings:
@@ -75,8 +96,14 @@ def _settings(params: ControllerParams, settings: DamperSettings | None) -> Damp
     return DamperSettings() if params.settings is None else params.settings
 
 
-def velocity_damper_velocity(arm: PlanarArm, theta: jax.Array, vertices: jax.Array, active: jax.Array,
-                             end_effector_motion: jax.Array, params: ControllerParams) -> jax.Array:
+def velocity_damper_velocity(
+    arm: PlanarArm,
+    theta: jax.Array,
+    vertices: jax.Array,
+    active: jax.Array,
+    end_effector_motion: jax.Array,
+    params: ControllerParams,
+) -> jax.Array:
     """z: (n,) the null-space velocity that makes Eq. 3 take the velocity-damper QP's step [rad/step].
 
     The QP's step (:func:`jaxposture.core.qp.solve_damper_qp` on :func:`damper_rows`, with the

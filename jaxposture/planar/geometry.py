@@ -37,8 +37,6 @@ def _cross(a: Array, b: Array) -> Array:
     return a[..., 0] * b[..., 1] - a[..., 1] * b[..., 0]
 
 
-
-
 def _project_onto_segment(point: Array, a: Array, b: Array) -> Array:
     """Clamped parameter in [0, 1] of the point of [a, b] closest to point; 0 if a == b."""
     direction = b - a
@@ -58,10 +56,8 @@ def _closest_points_and_crossing(p0, p1, q0, q1):
     # Otherwise an endpoint of one segment is a closest point (planar segments): project each
     # of the four endpoints onto the other segment. These candidates need no parallel test.
     zero, one = jnp.zeros_like(s_cross), jnp.ones_like(s_cross)
-    s = jnp.stack([s_cross, zero, one,
-                   _project_onto_segment(q0, p0, p1), _project_onto_segment(q1, p0, p1)])
-    t = jnp.stack([t_cross, _project_onto_segment(p0, q0, q1),
-                   _project_onto_segment(p1, q0, q1), zero, one])
+    s = jnp.stack([s_cross, zero, one, _project_onto_segment(q0, p0, p1), _project_onto_segment(q1, p0, p1)])
+    t = jnp.stack([t_cross, _project_onto_segment(p0, q0, q1), _project_onto_segment(p1, q0, q1), zero, one])
     # Near-parallel pairs can pass the range test with garbage (s, t); so the crossing candidate
     # competes on its actual gap and counts as a crossing only if it wins.
     gaps = (p0[None, :] + s[:, None] * d1[None, :]) - (q0[None, :] + t[:, None] * d2[None, :])
@@ -147,8 +143,6 @@ def point_in_convex_polygon(point: Array, vertices: Array) -> Array:
     return jnp.all((side >= 0) | padding)
 
 
-
-
 def _vector(x: Array, y: Array) -> Array:
     """(2,) from two scalars, behind an optimisation barrier: fused into a concatenate, the long
     elementwise chains that make x and y would be emitted per output element with a branch per
@@ -199,11 +193,14 @@ def _selection(p0: Array, p1: Array, vertices: Array) -> _Selection:
         t = jnp.clip(dot(point - start, direction) * inverse, 0.0, 1.0)
         return jnp.sum((point - start - t[..., None] * direction) ** 2, axis=-1)
 
-    candidates = jnp.stack([
-        gap_sq(vertices, p0[None, :], s[None, :], safe_inverse(s_sq)),  # vertex i onto the segment
-        gap_sq(p0[None, :], vertices, e, safe_inverse(e_sq)),  # p0 onto edge i
-        gap_sq(p1[None, :], vertices, e, safe_inverse(e_sq)),  # p1 onto edge i
-    ], axis=1).reshape(-1)  # index 3 i + kind, as in _contact
+    candidates = jnp.stack(
+        [
+            gap_sq(vertices, p0[None, :], s[None, :], safe_inverse(s_sq)),  # vertex i onto the segment
+            gap_sq(p0[None, :], vertices, e, safe_inverse(e_sq)),  # p0 onto edge i
+            gap_sq(p1[None, :], vertices, e, safe_inverse(e_sq)),  # p1 onto edge i
+        ],
+        axis=1,
+    ).reshape(-1)  # index 3 i + kind, as in _contact
     which = jnp.argmin(candidates).astype(jnp.int32)
     best = jnp.min(candidates)
     area = jnp.sum(cross(vertices, jnp.roll(vertices, -1, axis=0)))
@@ -220,11 +217,16 @@ def _selection(p0: Array, p1: Array, vertices: Array) -> _Selection:
     hits = (den != 0) & (s_par >= 0) & (s_par <= 1) & (t_par >= 0) & (t_par <= 1)
     V = vertices.shape[0]
     return _Selection(
-        edge=which // 3, kind=which % 3, axis=jnp.argmax(gaps).astype(jnp.int32),
-        use_segment=segment_gap > jnp.max(gaps), polygon_left=pmin >= -pmax,
-        lowest=jnp.argmin(proj).astype(jnp.int32), highest=jnp.argmax(proj).astype(jnp.int32),
+        edge=which // 3,
+        kind=which % 3,
+        axis=jnp.argmax(gaps).astype(jnp.int32),
+        use_segment=segment_gap > jnp.max(gaps),
+        polygon_left=pmin >= -pmax,
+        lowest=jnp.argmin(proj).astype(jnp.int32),
+        highest=jnp.argmax(proj).astype(jnp.int32),
         crossed=(V - 1 - jnp.argmax(hits[::-1])).astype(jnp.int32),  # the last edge crossed
-        inside_a=jnp.all((ga <= 0) | (e_sq == 0)), inside_b=jnp.all((gb <= 0) | (e_sq == 0)),
+        inside_a=jnp.all((ga <= 0) | (e_sq == 0)),
+        inside_b=jnp.all((gb <= 0) | (e_sq == 0)),
         touching=~jnp.any(hits) | (best <= (64 * jnp.finfo(dtype).eps) ** 2 * (1.0 + s_sq)),
         orient=orient,
     )
@@ -278,10 +280,22 @@ def _pair_formula(a: Array, b: Array, vertices: Array, sel: _Selection) -> dict[
     c0, c1 = take(sel.crossed), take(after(sel.crossed))
     crossing_s = cross(c0 - a, c1 - c0) * safe_inverse(cross(s, c1 - c0))
     common = jnp.where(sel.inside_a, a, jnp.where(sel.inside_b, b, jnp.where(sel.touching, h, a + crossing_s * s)))
-    lever_common = jnp.where(sel.inside_a, 1.0, jnp.where(sel.inside_b, 0.0,
-                                                          jnp.where(sel.touching, lever, 1.0 - crossing_s)))
-    return dict(distance=distance, h=h, k=k, separation=separation, escape=escape, common=common, lever=lever,
-                moment=cross(s, gap), lever_common=lever_common, length=safe_sqrt(s_sq), s=s)
+    lever_common = jnp.where(
+        sel.inside_a, 1.0, jnp.where(sel.inside_b, 0.0, jnp.where(sel.touching, lever, 1.0 - crossing_s))
+    )
+    return dict(
+        distance=distance,
+        h=h,
+        k=k,
+        separation=separation,
+        escape=escape,
+        common=common,
+        lever=lever,
+        moment=cross(s, gap),
+        lever_common=lever_common,
+        length=safe_sqrt(s_sq),
+        s=s,
+    )
 
 
 def _exact_jvp(primals, tangents, values, outputs):
@@ -535,9 +549,7 @@ def _unsigned_jvp(primals, tangents):
     return _exact_jvp(primals, tangents, values, outputs)
 
 
-def signed_segment_polygon_distance(
-    p0: Array, p1: Array, vertices: Array
-) -> tuple[Array, Array, Array, Array]:
+def signed_segment_polygon_distance(p0: Array, p1: Array, vertices: Array) -> tuple[Array, Array, Array, Array]:
     """Signed distance between a segment and a convex polygon: negative when they penetrate.
 
     A departure from the paper, whose d is unsigned: inside an obstacle the unsigned distance is
@@ -588,7 +600,9 @@ def _signed_values(p0, p1, vertices, select=False):
     # there the separating axis is used, which is also a direction that increases the distance.
     reliable = _reliable(p0, p1, vertices, separated, distance)
     inv_distance = safe_inverse(jnp.where(reliable, distance, 1.0))
-    normal = _vector(jnp.where(reliable, (hx - kx) * inv_distance, ex), jnp.where(reliable, (hy - ky) * inv_distance, ey))
+    normal = _vector(
+        jnp.where(reliable, (hx - kx) * inv_distance, ex), jnp.where(reliable, (hy - ky) * inv_distance, ey)
+    )
     h = _vector(jnp.where(separated, hx, cx - depth * ex), jnp.where(separated, hy, cy - depth * ey))
     k = _vector(jnp.where(separated, kx, cx), jnp.where(separated, ky, cy))
     values = jnp.where(separated, distance, -depth), h, k, normal

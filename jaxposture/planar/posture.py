@@ -29,8 +29,6 @@ def _rotate(v: jax.Array, angle: jax.Array) -> jax.Array:
     return jnp.stack([c * v[..., 0] - s * v[..., 1], s * v[..., 0] + c * v[..., 1]], axis=-1)
 
 
-
-
 def squared_distance(
     theta_tilde: jax.Array, length: jax.Array, pivot: jax.Array, lever: jax.Array, k: jax.Array
 ) -> jax.Array:
@@ -48,9 +46,7 @@ def squared_distance(
     return jnp.sum((h - k) ** 2)
 
 
-def scaled_gradient(
-    orientation: jax.Array, lever: jax.Array, normal: jax.Array
-) -> jax.Array:
+def scaled_gradient(orientation: jax.Array, lever: jax.Array, normal: jax.Array) -> jax.Array:
     """Eq. (18), derived by hand: (1 / (d_ij ‖L_i‖)) · d(d_ij²)/dθ̃_i.
 
     With h = A - (s/l) R(θ̃)L, d(d²)/dθ̃ = 2 (h-k)·∂h/∂θ̃ = -2 (s/l) d (O × n̂), so the
@@ -173,9 +169,7 @@ def desired_rotations(
         motion, next_rotation = carry
         distal, orientation, step, joint, low, high = link
         pivot = distal + motion  # H_{i+1} + ẋ_{i+1}
-        angles, d = escape_angles(
-            pivot, orientation, vertices, active, arm.radius, params.safe_distance, step
-        )
+        angles, d = escape_angles(pivot, orientation, vertices, active, arm.radius, params.safe_distance, step)
         rotation = compromise(angles)  # Eq. (21)
         # End of Sect. 4: Δθ̃_i pruned so that joint i+1, θ_{i+1} + Δθ̃_{i+1} - Δθ̃_i, stays in its range.
         rotation = jnp.clip(rotation, joint + next_rotation - high, joint + next_rotation - low)

@@ -14,8 +14,11 @@ def _kind(joints):
     return spatial if np.shape(joints)[-1] == 3 else planar
 
 
-def plot_snapshots(path: PathLike, joints, obstacles, active, target, **options) -> None:
-    """Snapshots of an episode, as the paper's Figs. 5 and 6 (see :mod:`.planar`, :mod:`.spatial`)."""
+def plot_snapshots(path: PathLike, joints, obstacles, active, target, *, link_radius=None, **options) -> None:
+    """Snapshots of an episode, as the paper's Figs. 5 and 6 (see :mod:`.planar`, :mod:`.spatial`);
+    planar links are drawn as capsules of ``link_radius``, spatial ones as lines."""
+    if _kind(joints) is planar:
+        options["link_radius"] = link_radius
     _kind(joints).plot_snapshots(path, joints, obstacles, active, target, **options)
 
 

@@ -13,8 +13,17 @@ from matplotlib.figure import Figure
 
 from .common import DPI, LENGTH, SUCCESS_COLOURS, PathLike, fmt, save, si
 
-def plot_metrics(path: PathLike, clearance, tracking_error, safe_distance: float, *,
-                 dt: float | None = None, title: str | None = None, dpi: float = DPI) -> None:
+
+def plot_metrics(
+    path: PathLike,
+    clearance,
+    tracking_error,
+    safe_distance: float,
+    *,
+    dt: float | None = None,
+    title: str | None = None,
+    dpi: float = DPI,
+) -> None:
     """Clearance (with d_s and contact lines) and tracking error against step or time.
 
     Args:
@@ -31,8 +40,10 @@ def plot_metrics(path: PathLike, clearance, tracking_error, safe_distance: float
     clearance = np.asarray(clearance, dtype=float)
     tracking_error = np.asarray(tracking_error, dtype=float)
     if clearance.ndim != 1 or tracking_error.shape != clearance.shape:
-        raise ValueError(f"clearance and tracking_error must be equal (T+1,) arrays, got "
-                         f"{clearance.shape} and {tracking_error.shape}")
+        raise ValueError(
+            f"clearance and tracking_error must be equal (T+1,) arrays, got "
+            f"{clearance.shape} and {tracking_error.shape}"
+        )
     safe_distance = float(safe_distance)
     x = np.arange(clearance.size) * (1.0 if dt is None else float(dt))
     x_label = "step" if dt is None else "time [s]"
@@ -50,19 +61,38 @@ def plot_metrics(path: PathLike, clearance, tracking_error, safe_distance: float
         high = max(safe_distance, float(np.max(clearance[finite])))
         span = max(high - low, 1e-9)
         top.set_ylim(low - 0.08 * span, high + 0.08 * span)
-        top.axhspan(top.get_ylim()[0], 0.0, color="tab:red", alpha=0.08, linewidth=0,
-                    label="penetration (< 0)")
-        top.plot(x[worst], lowest, marker="v", color="black", markersize=7, linestyle="none",
-                 label=f"minimum {lowest:.3g} at {x_label} {fmt(x[worst])}")
-        verdict = ("never below $d_s$" if lowest >= safe_distance
-                   else "dips below $d_s$" if lowest >= 0.0 else "penetrates")
+        top.axhspan(top.get_ylim()[0], 0.0, color="tab:red", alpha=0.08, linewidth=0, label="penetration (< 0)")
+        top.plot(
+            x[worst],
+            lowest,
+            marker="v",
+            color="black",
+            markersize=7,
+            linestyle="none",
+            label=f"minimum {lowest:.3g} at {x_label} {fmt(x[worst])}",
+        )
+        verdict = (
+            "never below $d_s$" if lowest >= safe_distance else "dips below $d_s$" if lowest >= 0.0 else "penetrates"
+        )
         summary.append(f"clearance min {lowest:.3g} ({verdict})")
     else:
-        top.text(0.5, 0.5, "no finite clearance (no active obstacle)", transform=top.transAxes,
-                 ha="center", va="center", color="0.4")
+        top.text(
+            0.5,
+            0.5,
+            "no finite clearance (no active obstacle)",
+            transform=top.transAxes,
+            ha="center",
+            va="center",
+            color="0.4",
+        )
         top.set_ylim(-0.2 * max(safe_distance, 1e-9), 1.5 * max(safe_distance, 1e-9))
-    top.axhline(safe_distance, color="tab:orange", linestyle="--", linewidth=1.3,
-                label=f"safe distance $d_s$ = {safe_distance:g}")
+    top.axhline(
+        safe_distance,
+        color="tab:orange",
+        linestyle="--",
+        linewidth=1.3,
+        label=f"safe distance $d_s$ = {safe_distance:g}",
+    )
     top.axhline(0.0, color="tab:red", linewidth=1.0, label="contact (0)")
     top.set_ylabel(f"clearance {LENGTH}")
     top.set_title("smallest link–obstacle distance", fontsize=10)
@@ -70,15 +100,15 @@ def plot_metrics(path: PathLike, clearance, tracking_error, safe_distance: float
 
     positive = np.isfinite(tracking_error) & (tracking_error > 0)
     if positive.any():
-        bottom.plot(x, np.where(positive, tracking_error, np.nan), color="tab:purple",
-                    linewidth=1.4, label="tracking error")
+        bottom.plot(
+            x, np.where(positive, tracking_error, np.nan), color="tab:purple", linewidth=1.4, label="tracking error"
+        )
         bottom.set_yscale("log")
     else:
         bottom.plot(x, tracking_error, color="tab:purple", linewidth=1.4, label="tracking error")
     if np.isfinite(tracking_error).any():
         largest = float(np.nanmax(np.where(np.isfinite(tracking_error), tracking_error, np.nan)))
-        bottom.axhline(largest, color="0.5", linestyle=":", linewidth=1.0,
-                       label=f"maximum {largest:.2g}")
+        bottom.axhline(largest, color="0.5", linestyle=":", linewidth=1.0, label=f"maximum {largest:.2g}")
         summary.append(f"max tracking error {largest:.2g}")
     bottom.set_ylabel(f"tracking error ‖x$_e$ − x$_d$‖ {LENGTH}")
     bottom.set_xlabel(x_label)
@@ -93,9 +123,18 @@ def plot_metrics(path: PathLike, clearance, tracking_error, safe_distance: float
     save(fig, path, dpi)
 
 
-def plot_heatmaps(path: PathLike, x_values, y_values, maps: Mapping[str, np.ndarray], *,
-                  x_label: str, y_label: str, title: str, annotate: bool | None = None,
-                  dpi: float = DPI) -> None:
+def plot_heatmaps(
+    path: PathLike,
+    x_values,
+    y_values,
+    maps: Mapping[str, np.ndarray],
+    *,
+    x_label: str,
+    y_label: str,
+    title: str,
+    annotate: bool | None = None,
+    dpi: float = DPI,
+) -> None:
     """One heatmap panel per entry of ``maps`` over a grid of two swept parameters.
 
     Boolean maps (e.g. "success") get two colours with a labelled colorbar; numeric maps that
@@ -118,8 +157,7 @@ def plot_heatmaps(path: PathLike, x_values, y_values, maps: Mapping[str, np.ndar
     shape = (len(y_values), len(x_values))
     for name, values in maps.items():
         if np.shape(values) != shape:
-            raise ValueError(f"map {name!r} must be (len(y_values), len(x_values)) = {shape}, "
-                             f"got {np.shape(values)}")
+            raise ValueError(f"map {name!r} must be (len(y_values), len(x_values)) = {shape}, got {np.shape(values)}")
     if annotate is None:
         annotate = shape[0] * shape[1] <= 144
 
@@ -127,7 +165,7 @@ def plot_heatmaps(path: PathLike, x_values, y_values, maps: Mapping[str, np.ndar
     nrows = math.ceil(len(maps) / ncols)
     fig = Figure(figsize=(4.4 * ncols + 0.4, 3.9 * nrows + 0.5), layout="constrained")
     axes = fig.subplots(nrows, ncols, squeeze=False).ravel()
-    for ax in axes[len(maps):]:
+    for ax in axes[len(maps) :]:
         ax.set_visible(False)
 
     for ax, (name, values) in zip(axes, maps.items()):
@@ -147,8 +185,9 @@ def plot_heatmaps(path: PathLike, x_values, y_values, maps: Mapping[str, np.ndar
             else:
                 cmap, norm = colormaps["viridis"], colors.Normalize(low, high)
         cmap = cmap.with_extremes(bad="0.85")
-        image = ax.imshow(np.ma.masked_invalid(data), origin="lower", cmap=cmap, norm=norm,
-                          aspect="auto", interpolation="nearest")
+        image = ax.imshow(
+            np.ma.masked_invalid(data), origin="lower", cmap=cmap, norm=norm, aspect="auto", interpolation="nearest"
+        )
         bar = fig.colorbar(image, ax=ax, shrink=0.9)
         if values.dtype == bool:
             bar.set_ticks([0, 1], labels=["no", "yes"])
@@ -156,10 +195,8 @@ def plot_heatmaps(path: PathLike, x_values, y_values, maps: Mapping[str, np.ndar
 
         step_x = max(1, math.ceil(len(x_values) / 10))
         step_y = max(1, math.ceil(len(y_values) / 12))
-        ax.set_xticks(range(0, len(x_values), step_x),
-                      labels=[fmt(v) for v in x_values[::step_x]])
-        ax.set_yticks(range(0, len(y_values), step_y),
-                      labels=[fmt(v) for v in y_values[::step_y]])
+        ax.set_xticks(range(0, len(x_values), step_x), labels=[fmt(v) for v in x_values[::step_x]])
+        ax.set_yticks(range(0, len(y_values), step_y), labels=[fmt(v) for v in y_values[::step_y]])
         ax.set_xlabel(x_label)
         ax.set_ylabel(y_label)
         ax.set_title(name, fontsize=10)
@@ -173,16 +210,28 @@ def plot_heatmaps(path: PathLike, x_values, y_values, maps: Mapping[str, np.ndar
                     text = "n/a"
                 rgb = cmap(norm(value))[:3] if np.isfinite(value) else (0.85,) * 3
                 luminance = 0.2126 * rgb[0] + 0.7152 * rgb[1] + 0.0722 * rgb[2]
-                ax.text(j, i, text, ha="center", va="center",
-                        fontsize=10 if values.dtype == bool else 7,
-                        color="black" if luminance > 0.5 else "white")
+                ax.text(
+                    j,
+                    i,
+                    text,
+                    ha="center",
+                    va="center",
+                    fontsize=10 if values.dtype == bool else 7,
+                    color="black" if luminance > 0.5 else "white",
+                )
     fig.suptitle(title)
     save(fig, path, dpi)
 
 
-def plot_throughput(path: PathLike, batch_sizes, arm_steps_per_s, *,
-                    loop_arm_steps_per_s: float | None = None, title: str,
-                    dpi: float = DPI) -> None:
+def plot_throughput(
+    path: PathLike,
+    batch_sizes,
+    arm_steps_per_s,
+    *,
+    loop_arm_steps_per_s: float | None = None,
+    title: str,
+    dpi: float = DPI,
+) -> None:
     """Throughput against batch size on log–log axes, with an optional Python-loop baseline.
 
     Args:
@@ -197,15 +246,13 @@ def plot_throughput(path: PathLike, batch_sizes, arm_steps_per_s, *,
       dpi: output resolution.
     """
     batch_sizes = np.asarray(batch_sizes, dtype=float)
-    series = (dict(arm_steps_per_s) if isinstance(arm_steps_per_s, Mapping)
-              else {"batched": arm_steps_per_s})
+    series = dict(arm_steps_per_s) if isinstance(arm_steps_per_s, Mapping) else {"batched": arm_steps_per_s}
     series = {label: np.asarray(values, dtype=float) for label, values in series.items()}
     if batch_sizes.ndim != 1 or np.any(batch_sizes <= 0):
         raise ValueError(f"batch_sizes must be a 1-D array of positive sizes, got {batch_sizes}")
     for label, values in series.items():
         if values.shape != batch_sizes.shape:
-            raise ValueError(f"series {label!r} must have shape {batch_sizes.shape}, got "
-                             f"{values.shape}")
+            raise ValueError(f"series {label!r} must have shape {batch_sizes.shape}, got {values.shape}")
         if np.any(values[np.isfinite(values)] <= 0):
             raise ValueError(f"series {label!r} has non-positive throughput (log axes)")
 
@@ -219,12 +266,10 @@ def plot_throughput(path: PathLike, batch_sizes, arm_steps_per_s, *,
     for (label, values), finite in zip(series.items(), measured):
         if loop is not None and finite.size:  # the speed-up goes in the legend: never overlaps
             speedup = float(finite.max()) / loop
-            label += f" (best: {speedup:,.0f}× the loop)" if speedup >= 10 else \
-                f" (best: {speedup:.2g}× the loop)"
+            label += f" (best: {speedup:,.0f}× the loop)" if speedup >= 10 else f" (best: {speedup:.2g}× the loop)"
         ax.plot(batch_sizes, values, marker="o", linewidth=1.6, markersize=6, label=label)
     if loop is not None:
-        ax.axhline(loop, color="0.35", linestyle="--", linewidth=1.3,
-                   label=f"Python loop: {si(loop)} arm-steps/s")
+        ax.axhline(loop, color="0.35", linestyle="--", linewidth=1.3, label=f"Python loop: {si(loop)} arm-steps/s")
         measured.append(np.array([loop]))
     measured = np.concatenate(measured)
     ax.set_xscale("log")
@@ -267,15 +312,19 @@ def plot_compare(path: PathLike, rows, *, title: str, dpi: float = DPI) -> None:
     width = 0.8 / len(methods)
     x = np.arange(len(families))
     palette = colormaps["tab10"]
-    for ax, key, label in ((axes[0], "success", "success rate [1]"),
-                           (axes[1], "mean_min_clearance", f"mean minimum clearance {LENGTH}")):
+    for ax, key, label in (
+        (axes[0], "success", "success rate [1]"),
+        (axes[1], "mean_min_clearance", f"mean minimum clearance {LENGTH}"),
+    ):
         for m, method in enumerate(methods):
             heights = [value[(f, method)][key] if (f, method) in value else np.nan for f in families]
-            bars = ax.bar(x + (m - (len(methods) - 1) / 2) * width, heights, width * 0.92,
-                          label=method, color=palette(m % 10))
+            bars = ax.bar(
+                x + (m - (len(methods) - 1) / 2) * width, heights, width * 0.92, label=method, color=palette(m % 10)
+            )
             if key == "success":
-                ax.bar_label(bars, labels=[f"{h:.2f}" if np.isfinite(h) else "" for h in heights],
-                             fontsize=6, padding=1)
+                ax.bar_label(
+                    bars, labels=[f"{h:.2f}" if np.isfinite(h) else "" for h in heights], fontsize=6, padding=1
+                )
         ax.set_xticks(x, families)
         ax.set_ylabel(label)
         ax.grid(True, axis="y", linewidth=0.4, alpha=0.5)

@@ -50,5 +50,3 @@ def fmt(value) -> str:
     if isinstance(value, (int, float, np.integer, np.floating)):
         return f"{value:g}"
     return str(value)
-
-

@@ -30,7 +30,17 @@ from matplotlib.path import Path as MplPath
 from PIL import Image
 
 from .common import (
-    DPI, GIF_DPI, LENGTH, MOVING_COLOUR, STATIC_EDGE, STATIC_FACE, TIME_CMAP, PathLike, evenly_spaced, fmt, save,
+    DPI,
+    GIF_DPI,
+    LENGTH,
+    MOVING_COLOUR,
+    STATIC_EDGE,
+    STATIC_FACE,
+    TIME_CMAP,
+    PathLike,
+    evenly_spaced,
+    fmt,
+    save,
 )
 
 __all__ = ["plot_snapshots", "animate"]
@@ -52,11 +62,9 @@ def _episode_arrays(joints, obstacles, active, target):
     if obstacles.ndim == 3:  # (P, V, 2): static obstacles
         obstacles = np.broadcast_to(obstacles, (steps, *obstacles.shape))
     if obstacles.ndim != 4 or obstacles.shape[0] != steps or obstacles.shape[-1] != 2:
-        raise ValueError(f"obstacles must be ({steps}, P, V, 2) or (P, V, 2), got "
-                         f"{obstacles.shape}")
+        raise ValueError(f"obstacles must be ({steps}, P, V, 2) or (P, V, 2), got {obstacles.shape}")
     if active.shape != (obstacles.shape[1],) or active.dtype != bool:
-        raise ValueError(f"active must be a ({obstacles.shape[1]},) bool array, got "
-                         f"{active.shape} {active.dtype}")
+        raise ValueError(f"active must be a ({obstacles.shape[1]},) bool array, got {active.shape} {active.dtype}")
     return joints, obstacles, active, target
 
 
@@ -79,13 +87,11 @@ def _scene_limits(joints, obstacles, active, target, link_radius, margin=0.06):
     return (low[0] - pad, high[0] + pad), (low[1] - pad, high[1] + pad)
 
 
-def _scene_figure(limits, extra_width: float, extra_height: float, axes_width: float = 6.0,
-                  dpi: float = DPI):
+def _scene_figure(limits, extra_width: float, extra_height: float, axes_width: float = 6.0, dpi: float = DPI):
     """A figure whose axes hold ``limits`` at equal aspect without large empty bands."""
     (x0, x1), (y0, y1) = limits
     axes_height = float(np.clip(axes_width * (y1 - y0) / (x1 - x0), 2.5, 8.0))
-    fig = Figure(figsize=(axes_width + extra_width, axes_height + extra_height), dpi=dpi,
-                 layout="constrained")
+    fig = Figure(figsize=(axes_width + extra_width, axes_height + extra_height), dpi=dpi, layout="constrained")
     ax = fig.add_subplot()
     ax.set_xlim(x0, x1)
     ax.set_ylim(y0, y1)
@@ -118,25 +124,50 @@ def _capsules(points: np.ndarray, radius: float) -> MplPath:
 
 def _draw_static(ax, obstacles, active, moving):
     for p in np.flatnonzero(active & ~moving):
-        ax.add_patch(Polygon(obstacles[0, p], closed=True, facecolor=STATIC_FACE,
-                             edgecolor=STATIC_EDGE, linewidth=1.0, zorder=1))
+        ax.add_patch(
+            Polygon(obstacles[0, p], closed=True, facecolor=STATIC_FACE, edgecolor=STATIC_EDGE, linewidth=1.0, zorder=1)
+        )
 
 
 def _draw_base(ax, base) -> list:
-    return [*ax.plot(*base, marker="s", markersize=10, color="black", linestyle="none", zorder=6),
-            *ax.plot(*base, marker="s", markersize=4, color="white", linestyle="none", zorder=6.1)]
+    return [
+        *ax.plot(*base, marker="s", markersize=10, color="black", linestyle="none", zorder=6),
+        *ax.plot(*base, marker="s", markersize=4, color="white", linestyle="none", zorder=6.1),
+    ]
 
 
-def _legend_handles(moving_colour, arm_colour, any_moving, any_static, link_radius, snapshot,
-                    colour_means="step"):
+def _legend_handles(moving_colour, arm_colour, any_moving, any_static, link_radius, snapshot, colour_means="step"):
     handles = [
         Line2D([], [], color="0.15", linestyle="--", linewidth=1.0, label="desired path"),
-        Line2D([], [], color=arm_colour, linewidth=2.2, marker="o", markersize=3,
-               label=f"arm (colour = {colour_means})" if snapshot else "arm"),
-        Line2D([], [], color=arm_colour, marker="o", markersize=7, markeredgecolor="black",
-               linestyle="none", label="end-effector"),
-        Line2D([], [], color=arm_colour if snapshot else "tab:red", marker="x", markersize=7,
-               markeredgewidth=1.6, linestyle="none", label="target point"),
+        Line2D(
+            [],
+            [],
+            color=arm_colour,
+            linewidth=2.2,
+            marker="o",
+            markersize=3,
+            label=f"arm (colour = {colour_means})" if snapshot else "arm",
+        ),
+        Line2D(
+            [],
+            [],
+            color=arm_colour,
+            marker="o",
+            markersize=7,
+            markeredgecolor="black",
+            linestyle="none",
+            label="end-effector",
+        ),
+        Line2D(
+            [],
+            [],
+            color=arm_colour if snapshot else "tab:red",
+            marker="x",
+            markersize=7,
+            markeredgewidth=1.6,
+            linestyle="none",
+            label="target point",
+        ),
         Line2D([], [], color="black", marker="s", markersize=8, linestyle="none", label="base"),
     ]
     if link_radius:
@@ -145,20 +176,30 @@ def _legend_handles(moving_colour, arm_colour, any_moving, any_static, link_radi
         handles.append(Patch(facecolor=STATIC_FACE, edgecolor=STATIC_EDGE, label="static obstacle"))
     if any_moving:
         label = f"moving obstacle at that {colour_means}" if snapshot else "moving obstacle"
-        handles.append(Patch(facecolor=colors.to_rgba(moving_colour, 0.2), edgecolor=moving_colour,
-                             label=label))
+        handles.append(Patch(facecolor=colors.to_rgba(moving_colour, 0.2), edgecolor=moving_colour, label=label))
         if snapshot:
-            handles.append(Line2D([], [], color="0.35", linestyle=":", linewidth=1.2,
-                                  label="moving obstacle's centre path"))
+            handles.append(
+                Line2D([], [], color="0.35", linestyle=":", linewidth=1.2, label="moving obstacle's centre path")
+            )
     return handles
 
 
 # ----------------------------------------------------------------------------- public figures
 
 
-def plot_snapshots(path: PathLike, joints, obstacles, active, target, *, moments: int = 6,
-                   dt: float | None = None, link_radius: float | None = None,
-                   title: str | None = None, dpi: float = DPI) -> None:
+def plot_snapshots(
+    path: PathLike,
+    joints,
+    obstacles,
+    active,
+    target,
+    *,
+    moments: int = 6,
+    dt: float | None = None,
+    link_radius: float | None = None,
+    title: str | None = None,
+    dpi: float = DPI,
+) -> None:
     """The arm at evenly spaced steps over the obstacles, in the manner of the paper's Fig. 5/6.
 
     The arm at each shown step is coloured by that step (colorbar); static obstacles are filled
@@ -177,13 +218,13 @@ def plot_snapshots(path: PathLike, joints, obstacles, active, target, *, moments
       title: figure title; say what the reader should see.
       dpi: output resolution.
     """
-    fig = _snapshots_figure(joints, obstacles, active, target, moments=moments, dt=dt,
-                            link_radius=link_radius, title=title)
+    fig = _snapshots_figure(
+        joints, obstacles, active, target, moments=moments, dt=dt, link_radius=link_radius, title=title
+    )
     save(fig, path, dpi)
 
 
-def _snapshots_figure(joints, obstacles, active, target, *, moments, dt, link_radius,
-                      title) -> Figure:
+def _snapshots_figure(joints, obstacles, active, target, *, moments, dt, link_radius, title) -> Figure:
     """plot_snapshots' figure, unsaved (tests inspect its artists)."""
     joints, obstacles, active, target = _episode_arrays(joints, obstacles, active, target)
     steps = evenly_spaced(joints.shape[0], moments)
@@ -198,24 +239,37 @@ def _snapshots_figure(joints, obstacles, active, target, *, moments, dt, link_ra
     for p in np.flatnonzero(moving):  # where each moving polygon went, between the snapshots
         centre = obstacles[:, p].mean(axis=1)
         ax.plot(centre[:, 0], centre[:, 1], linestyle=":", linewidth=1.2, color="0.35", zorder=1.2)
-        ax.annotate("", xy=centre[-1], xytext=centre[max(last - max(last // 20, 1), 0)],
-                    arrowprops=dict(arrowstyle="-|>", color="0.35", lw=1.2), zorder=1.2)
+        ax.annotate(
+            "",
+            xy=centre[-1],
+            xytext=centre[max(last - max(last // 20, 1), 0)],
+            arrowprops=dict(arrowstyle="-|>", color="0.35", lw=1.2),
+            zorder=1.2,
+        )
     ax.plot(target[:, 0], target[:, 1], linestyle="--", linewidth=1.0, color="0.15", zorder=2)
 
     for k in steps:
         colour = TIME_CMAP(norm(k * scale))
         for p in np.flatnonzero(moving):
-            ax.add_patch(Polygon(obstacles[k, p], closed=True, facecolor=(*colour[:3], 0.16),
-                                 edgecolor=colour, linewidth=1.6, zorder=1.5))
+            ax.add_patch(
+                Polygon(
+                    obstacles[k, p],
+                    closed=True,
+                    facecolor=(*colour[:3], 0.16),
+                    edgecolor=colour,
+                    linewidth=1.6,
+                    zorder=1.5,
+                )
+            )
         if link_radius:
-            ax.add_patch(PathPatch(_capsules(joints[k], link_radius), facecolor=colour,
-                                   edgecolor="none", alpha=0.18, zorder=2.5))
-        ax.plot(joints[k, :, 0], joints[k, :, 1], color=colour, linewidth=2.2, marker="o",
-                markersize=3, zorder=3)
-        ax.plot(*joints[k, -1], marker="o", markersize=7, color=colour, markeredgecolor="black",
-                linestyle="none", zorder=4)
-        ax.plot(*target[k], marker="x", markersize=7, markeredgewidth=1.6, color=colour,
-                linestyle="none", zorder=4.5)
+            ax.add_patch(
+                PathPatch(_capsules(joints[k], link_radius), facecolor=colour, edgecolor="none", alpha=0.18, zorder=2.5)
+            )
+        ax.plot(joints[k, :, 0], joints[k, :, 1], color=colour, linewidth=2.2, marker="o", markersize=3, zorder=3)
+        ax.plot(
+            *joints[k, -1], marker="o", markersize=7, color=colour, markeredgecolor="black", linestyle="none", zorder=4
+        )
+        ax.plot(*target[k], marker="x", markersize=7, markeredgewidth=1.6, color=colour, linestyle="none", zorder=4.5)
     _draw_base(ax, joints[0, 0])
 
     ax.set_xlabel(f"x {LENGTH}")
@@ -226,16 +280,33 @@ def _snapshots_figure(joints, obstacles, active, target, *, moments, dt, link_ra
     bar.set_label("step" if dt is None else "time [s]")
     if len(steps) <= 12:
         bar.set_ticks(steps * scale, labels=[fmt(k * scale) for k in steps])
-    handles = _legend_handles(TIME_CMAP(0.5), TIME_CMAP(0.5), moving.any(),
-                              (active & ~moving).any(), link_radius, snapshot=True,
-                              colour_means="step" if dt is None else "time")
+    handles = _legend_handles(
+        TIME_CMAP(0.5),
+        TIME_CMAP(0.5),
+        moving.any(),
+        (active & ~moving).any(),
+        link_radius,
+        snapshot=True,
+        colour_means="step" if dt is None else "time",
+    )
     fig.legend(handles=handles, loc="outside lower center", ncols=4, fontsize=8, frameon=False)
     return fig
 
 
-def animate(path: PathLike, joints, obstacles, active, target, *, max_frames: int = 80,
-            fps: float = 15, dt: float | None = None, link_radius: float | None = None,
-            title: str | None = None, dpi: float = GIF_DPI) -> None:
+def animate(
+    path: PathLike,
+    joints,
+    obstacles,
+    active,
+    target,
+    *,
+    max_frames: int = 80,
+    fps: float = 15,
+    dt: float | None = None,
+    link_radius: float | None = None,
+    title: str | None = None,
+    dpi: float = GIF_DPI,
+) -> None:
     """An animated GIF of the episode, subsampled to at most ``max_frames`` evenly spaced steps.
 
     Each frame shows the obstacles where they are at that step, the arm, the target point, and
@@ -261,29 +332,46 @@ def animate(path: PathLike, joints, obstacles, active, target, *, max_frames: in
     limits = _scene_limits(joints, obstacles, active, target, link_radius)
     fig, ax = _scene_figure(limits, extra_width=0.6, extra_height=1.6, axes_width=5.6, dpi=dpi)
     _draw_static(ax, obstacles, active, moving)
-    movers = {int(p): Polygon(obstacles[0, p], closed=True,
-                              facecolor=colors.to_rgba(MOVING_COLOUR, 0.3),
-                              edgecolor=MOVING_COLOUR, linewidth=1.5, zorder=1.5)
-              for p in np.flatnonzero(moving)}
+    movers = {
+        int(p): Polygon(
+            obstacles[0, p],
+            closed=True,
+            facecolor=colors.to_rgba(MOVING_COLOUR, 0.3),
+            edgecolor=MOVING_COLOUR,
+            linewidth=1.5,
+            zorder=1.5,
+        )
+        for p in np.flatnonzero(moving)
+    }
     for patch in movers.values():
         ax.add_patch(patch)
-    (path_line,) = ax.plot(target[:, 0], target[:, 1], linestyle="--", linewidth=1.0, color="0.15",
-                           zorder=2)
+    (path_line,) = ax.plot(target[:, 0], target[:, 1], linestyle="--", linewidth=1.0, color="0.15", zorder=2)
     (trace,) = ax.plot([], [], color="tab:green", linewidth=1.2, alpha=0.8, zorder=2.2)
     body = None
     if link_radius:
-        body = PathPatch(_capsules(joints[0], link_radius), facecolor="tab:blue",
-                         edgecolor="none", alpha=0.2, zorder=2.5)
+        body = PathPatch(
+            _capsules(joints[0], link_radius), facecolor="tab:blue", edgecolor="none", alpha=0.2, zorder=2.5
+        )
         ax.add_patch(body)
     (arm,) = ax.plot([], [], color="tab:blue", linewidth=2.4, marker="o", markersize=3.5, zorder=3)
-    (effector,) = ax.plot([], [], marker="o", markersize=7, color="tab:blue",
-                          markeredgecolor="black", linestyle="none", zorder=4)
-    (goal,) = ax.plot([], [], marker="x", markersize=9, markeredgewidth=2.0, color="tab:red",
-                      linestyle="none", zorder=4.5)
+    (effector,) = ax.plot(
+        [], [], marker="o", markersize=7, color="tab:blue", markeredgecolor="black", linestyle="none", zorder=4
+    )
+    (goal,) = ax.plot(
+        [], [], marker="x", markersize=9, markeredgewidth=2.0, color="tab:red", linestyle="none", zorder=4.5
+    )
     base = _draw_base(ax, joints[0, 0])
-    clock = ax.text(0.02, 0.98, "", transform=ax.transAxes, ha="left", va="top", fontsize=9,
-                    bbox=dict(boxstyle="round", facecolor="white", alpha=0.85, edgecolor="0.7"),
-                    zorder=10)
+    clock = ax.text(
+        0.02,
+        0.98,
+        "",
+        transform=ax.transAxes,
+        ha="left",
+        va="top",
+        fontsize=9,
+        bbox=dict(boxstyle="round", facecolor="white", alpha=0.85, edgecolor="0.7"),
+        zorder=10,
+    )
     # Everything drawn over a moving part is redrawn each frame, in z-order, over a background
     # (axes, labels, legend, static obstacles) rendered once.
     dynamic = [*movers.values(), path_line, trace, arm, effector, goal, *base, clock]
@@ -296,8 +384,9 @@ def animate(path: PathLike, joints, obstacles, active, target, *, max_frames: in
     ax.set_ylabel(f"y {LENGTH}")
     ax.grid(True, linewidth=0.4, alpha=0.5)
     ax.set_title(title or "Arm tracking its path among the obstacles")
-    handles = _legend_handles(MOVING_COLOUR, "tab:blue", moving.any(), (active & ~moving).any(),
-                              link_radius, snapshot=False)
+    handles = _legend_handles(
+        MOVING_COLOUR, "tab:blue", moving.any(), (active & ~moving).any(), link_radius, snapshot=False
+    )
     handles.insert(3, Line2D([], [], color="tab:green", linewidth=1.2, label="end-effector trace"))
     fig.legend(handles=handles, loc="outside lower center", ncols=4, fontsize=8, frameon=False)
 
@@ -331,7 +420,6 @@ def animate(path: PathLike, joints, obstacles, active, target, *, max_frames: in
     out = Path(path)
     out.parent.mkdir(parents=True, exist_ok=True)
     # What matplotlib's PillowWriter does, minus its two full redraws per frame.
-    images[0].save(out, format="GIF", save_all=True, append_images=images[1:],
-                   duration=max(int(round(1000 / fps)), 20), loop=0)
-
-
+    images[0].save(
+        out, format="GIF", save_all=True, append_images=images[1:], duration=max(int(round(1000 / fps)), 20), loop=0
+    )

@@ -30,7 +30,17 @@ from PIL import Image
 
 from ..core.hull import convex_hull_faces
 from .common import (
-    DPI, GIF_DPI, LENGTH, MOVING_COLOUR, STATIC_EDGE, STATIC_FACE, TIME_CMAP, PathLike, evenly_spaced, fmt, save,
+    DPI,
+    GIF_DPI,
+    LENGTH,
+    MOVING_COLOUR,
+    STATIC_EDGE,
+    STATIC_FACE,
+    TIME_CMAP,
+    PathLike,
+    evenly_spaced,
+    fmt,
+    save,
 )
 
 __all__ = ["plot_snapshots", "animate", "hull_faces"]
@@ -112,24 +122,47 @@ def _legend(fig, any_static, any_moving, snapshot, colour_means="step"):
     arm = TIME_CMAP(0.5) if snapshot else "tab:blue"
     handles = [
         Line2D([], [], color="0.15", linestyle="--", linewidth=1.0, label="desired path"),
-        Line2D([], [], color=arm, linewidth=2.2, marker="o", markersize=3,
-               label=f"arm (colour = {colour_means})" if snapshot else "arm"),
-        Line2D([], [], color=arm, marker="o", markersize=7, markeredgecolor="black", linestyle="none",
-               label="end-effector"),
+        Line2D(
+            [],
+            [],
+            color=arm,
+            linewidth=2.2,
+            marker="o",
+            markersize=3,
+            label=f"arm (colour = {colour_means})" if snapshot else "arm",
+        ),
+        Line2D(
+            [], [], color=arm, marker="o", markersize=7, markeredgecolor="black", linestyle="none", label="end-effector"
+        ),
         Line2D([], [], color="black", marker="s", markersize=7, linestyle="none", label="base"),
     ]
     if any_static:
         handles.append(Patch(facecolor=STATIC_FACE, edgecolor=STATIC_EDGE, label="static obstacle"))
     if any_moving:
         label = f"moving obstacle at that {colour_means}" if snapshot else "moving obstacle"
-        handles.append(Patch(facecolor=colors.to_rgba(TIME_CMAP(0.5) if snapshot else MOVING_COLOUR, 0.25),
-                             edgecolor=TIME_CMAP(0.5) if snapshot else MOVING_COLOUR, label=label))
+        handles.append(
+            Patch(
+                facecolor=colors.to_rgba(TIME_CMAP(0.5) if snapshot else MOVING_COLOUR, 0.25),
+                edgecolor=TIME_CMAP(0.5) if snapshot else MOVING_COLOUR,
+                label=label,
+            )
+        )
     fig.legend(handles=handles, loc="lower center", ncols=len(handles), fontsize=8, frameon=False)
 
 
-def plot_snapshots(path: PathLike, joints, obstacles, active, target, *, moments: int = 6,
-                   dt: float | None = None, views=VIEWS, title: str | None = None,
-                   dpi: float = DPI) -> None:
+def plot_snapshots(
+    path: PathLike,
+    joints,
+    obstacles,
+    active,
+    target,
+    *,
+    moments: int = 6,
+    dt: float | None = None,
+    views=VIEWS,
+    title: str | None = None,
+    dpi: float = DPI,
+) -> None:
     """The arm at evenly spaced steps among the polyhedra, from two viewpoints side by side.
 
     As the planar :func:`jaxposture.plotting.planar.plot_snapshots`: the arm at each shown step is
@@ -167,10 +200,23 @@ def plot_snapshots(path: PathLike, joints, obstacles, active, target, *, moments
             colour = TIME_CMAP(norm(k * scale))
             for p in np.flatnonzero(moving):
                 ax.add_collection3d(_solid([obstacles[k, p][f] for f in faces[p]], colour[:3], colour, 0.14))
-            ax.plot(joints[k, :, 0], joints[k, :, 1], joints[k, :, 2], color=colour, linewidth=2.2,
-                    marker="o", markersize=2.5)
-            ax.plot(*joints[k, -1, :, None], marker="o", markersize=6, color=colour, markeredgecolor="black",
-                    linestyle="none")
+            ax.plot(
+                joints[k, :, 0],
+                joints[k, :, 1],
+                joints[k, :, 2],
+                color=colour,
+                linewidth=2.2,
+                marker="o",
+                markersize=2.5,
+            )
+            ax.plot(
+                *joints[k, -1, :, None],
+                marker="o",
+                markersize=6,
+                color=colour,
+                markeredgecolor="black",
+                linestyle="none",
+            )
         ax.plot(*joints[0, 0, :, None], marker="s", markersize=8, color="black", linestyle="none")
     fig.suptitle(title or f"Arm at {len(steps)} evenly spaced steps; colour marks the step")
     fig.subplots_adjust(left=0.0, right=0.9, bottom=0.08, top=0.9, wspace=0.02)
@@ -179,14 +225,24 @@ def plot_snapshots(path: PathLike, joints, obstacles, active, target, *, moments
     bar.set_label("step" if dt is None else "time [s]")
     if len(steps) <= 12:
         bar.set_ticks(steps * scale, labels=[fmt(k * scale) for k in steps])
-    _legend(fig, (active & ~moving).any(), moving.any(), snapshot=True,
-            colour_means="step" if dt is None else "time")
+    _legend(fig, (active & ~moving).any(), moving.any(), snapshot=True, colour_means="step" if dt is None else "time")
     save(fig, path, dpi)
 
 
-def animate(path: PathLike, joints, obstacles, active, target, *, max_frames: int = 60,
-            fps: float = 12, dt: float | None = None, view=VIEWS[0], title: str | None = None,
-            dpi: float = GIF_DPI) -> None:
+def animate(
+    path: PathLike,
+    joints,
+    obstacles,
+    active,
+    target,
+    *,
+    max_frames: int = 60,
+    fps: float = 12,
+    dt: float | None = None,
+    view=VIEWS[0],
+    title: str | None = None,
+    dpi: float = GIF_DPI,
+) -> None:
     """An animated GIF of the 3-D episode from one viewpoint, at most ``max_frames`` frames.
 
     Each frame shows the obstacles where they are at that step, the arm, and the end-effector's
@@ -222,8 +278,9 @@ def animate(path: PathLike, joints, obstacles, active, target, *, max_frames: in
     ax.plot(target[:, 0], target[:, 1], target[:, 2], linestyle="--", linewidth=1.0, color="0.15")
     (trace,) = ax.plot([], [], [], color="tab:green", linewidth=1.2)
     (arm,) = ax.plot([], [], [], color="tab:blue", linewidth=2.4, marker="o", markersize=3)
-    (effector,) = ax.plot([], [], [], marker="o", markersize=6, color="tab:blue", markeredgecolor="black",
-                          linestyle="none")
+    (effector,) = ax.plot(
+        [], [], [], marker="o", markersize=6, color="tab:blue", markeredgecolor="black", linestyle="none"
+    )
     ax.plot(*joints[0, 0, :, None], marker="s", markersize=8, color="black", linestyle="none")
     clock = fig.text(0.02, 0.95, "", fontsize=9)
     fig.suptitle(title or "Arm tracking its path among the obstacles", fontsize=10)
@@ -244,5 +301,6 @@ def animate(path: PathLike, joints, obstacles, active, target, *, max_frames: in
     fig.clear()
     out = Path(path)
     out.parent.mkdir(parents=True, exist_ok=True)
-    images[0].save(out, format="GIF", save_all=True, append_images=images[1:],
-                   duration=max(int(round(1000 / fps)), 20), loop=0)
+    images[0].save(
+        out, format="GIF", save_all=True, append_images=images[1:], duration=max(int(round(1000 / fps)), 20), loop=0
+    )

@@ -18,12 +18,24 @@ if sys.version_info >= (3, 11):
 else:  # pragma: no cover
     import tomli as tomllib
 
+from ..batch import stack
 from ..scene import Scene
 from . import planar, spatial
 from .planar import Polygon, pad_polygons
 from .schema import (
-    MAX_MAGNITUDE, MAX_STEPS, SCHEMA, TOP_LEVEL, ConfigError, Scenario, build_params, check_controller, check_dimension,
-    check_tables, controller_defaults, default_dtype, polyline_targets,
+    MAX_MAGNITUDE,
+    MAX_STEPS,
+    SCHEMA,
+    TOP_LEVEL,
+    ConfigError,
+    Scenario,
+    build_params,
+    check_controller,
+    check_dimension,
+    check_tables,
+    controller_defaults,
+    default_dtype,
+    polyline_targets,
 )
 from .spatial import SpatialObstacle, SpatialScenario
 
@@ -55,11 +67,21 @@ def load(path: str | Path) -> Scenario:
     return parse(data, name=path.stem)
 
 
-def build_scene(scenario: Scenario, dtype=None, num_vertices: int | None = None, num_polygons: int | None = None,
-                **sizes) -> Scene:
+def build_scene(
+    scenario: Scenario, dtype=None, num_vertices: int | None = None, num_polygons: int | None = None, **sizes
+) -> Scene:
     """The scenario as a :class:`~jaxposture.scene.Scene` pytree, obstacles padded to (at least)
     ``num_vertices`` vertices and ``num_polygons`` slots (a spatial scene also takes ``sizes``)."""
     return _kind(scenario).build_scene(scenario, dtype, num_vertices, num_polygons, **sizes)
+
+
+def stack_scenes(scenarios: list[Scenario], dtype=None) -> Scene:
+    """One batched :class:`~jaxposture.scene.Scene` (leading axis = scene) of equal padded shape."""
+    sizes = {(s.lengths.size, s.steps, s.dimension) for s in scenarios}
+    if len(sizes) != 1:
+        raise ValueError(f"scenes must share the number of links, steps and dimension to batch, got {sorted(sizes)}")
+    padding = _kind(scenarios[0]).padding(scenarios)
+    return stack([build_scene(s, dtype or default_dtype(), **padding) for s in scenarios])
 
 
 def to_toml(scenario: Scenario) -> str:
@@ -68,7 +90,24 @@ def to_toml(scenario: Scenario) -> str:
 
 
 __all__ = [
-    "MAX_MAGNITUDE", "MAX_STEPS", "SCHEMA", "TOP_LEVEL", "ConfigError", "Polygon", "Scenario", "SpatialObstacle",
-    "SpatialScenario", "build_params", "build_scene", "check_controller", "controller_defaults", "default_dtype",
-    "load", "pad_polygons", "parse", "polyline_targets", "to_toml",
+    "MAX_MAGNITUDE",
+    "MAX_STEPS",
+    "SCHEMA",
+    "TOP_LEVEL",
+    "ConfigError",
+    "Polygon",
+    "Scenario",
+    "SpatialObstacle",
+    "SpatialScenario",
+    "build_params",
+    "build_scene",
+    "check_controller",
+    "controller_defaults",
+    "default_dtype",
+    "load",
+    "pad_polygons",
+    "parse",
+    "polyline_targets",
+    "stack_scenes",
+    "to_toml",
 ]

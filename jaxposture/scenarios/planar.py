@@ -11,8 +11,22 @@ from ..planar.kinematics import PlanarArm
 from ..planar.obstacles import Obstacles
 from ..scene import Scene
 from .schema import (
-    SCHEMA, ConfigError, Scenario, array, check_controller, check_dt, check_keys, check_lengths, check_reach,
-    check_start, check_title, check_waypoints, default_dtype, number, obstacle_entries, positive,
+    SCHEMA,
+    ConfigError,
+    Scenario,
+    array,
+    check_controller,
+    check_dt,
+    check_keys,
+    check_lengths,
+    check_reach,
+    check_start,
+    check_title,
+    check_waypoints,
+    default_dtype,
+    number,
+    obstacle_entries,
+    positive,
 )
 
 
@@ -25,7 +39,8 @@ class Polygon:
 
 
 def check_polygon(vertices: np.ndarray, key: str) -> np.ndarray:
-    """(V, 2) the polygon's vertices, repeated consecutive ones dropped; refuses fewer than 3, collinear or non-convex."""
+    """(V, 2) the polygon's vertices, repeated consecutive ones dropped; refuses fewer than 3,
+    collinear or non-convex ones."""
     if len(vertices) == 0:
         raise ConfigError(f"{key}: a polygon needs at least 3 distinct vertices, got 0")
     keep = [vertices[0]]
@@ -43,7 +58,9 @@ def check_polygon(vertices: np.ndarray, key: str) -> np.ndarray:
     if np.all(np.abs(turns) <= 1e-12 * scale):
         raise ConfigError(f"{key}: the vertices are collinear, so the polygon has no area")
     if not (np.all(turns >= -1e-12 * scale) or np.all(turns <= 1e-12 * scale)):
-        raise ConfigError(f"{key}: the polygon is not convex; split it into convex pieces, one [[obstacles]] entry each")
+        raise ConfigError(
+            f"{key}: the polygon is not convex; split it into convex pieces, one [[obstacles]] entry each"
+        )
     # Convex turns that wind once (not a star polygon): total turning of ±2π.
     angles = np.arctan2(turns, np.sum(edges * np.roll(edges, -1, axis=0), axis=1))
     if abs(abs(np.sum(angles)) - 2 * np.pi) > 1e-6:
@@ -73,7 +90,10 @@ def parse(data: dict, name: str = "") -> Scenario:
         limits = np.radians(array(arm["joint_limits_deg"], "arm.joint_limits_deg", (n, 2)))
         for i, (low, high) in enumerate(limits):
             if not low < high:
-                raise ConfigError(f"arm.joint_limits_deg[{i}]: the lower bound must be below the upper, got {np.degrees([low, high]).tolist()}")
+                raise ConfigError(
+                    f"arm.joint_limits_deg[{i}]: the lower bound must be below the upper, "
+                    f"got {np.degrees([low, high]).tolist()}"
+                )
             if not low <= angles[i] <= high:
                 raise ConfigError(
                     f"arm.initial_angles_deg[{i}]: {np.degrees(angles[i]):g}° is outside its joint limits "
@@ -97,8 +117,20 @@ def parse(data: dict, name: str = "") -> Scenario:
     tip = base + np.sum(lengths[:, None] * np.stack([np.cos(phi), np.sin(phi)], 1), 0)
     check_start(waypoints, tip, reach)
     title = check_title(data, name)
-    return Scenario(title, lengths, base, angles, radius, controller, waypoints, steps, dt, tuple(polygons), limits,
-                    controller_given=frozenset(data.get("controller", {})))
+    return Scenario(
+        title,
+        lengths,
+        base,
+        angles,
+        radius,
+        controller,
+        waypoints,
+        steps,
+        dt,
+        tuple(polygons),
+        limits,
+        controller_given=frozenset(data.get("controller", {})),
+    )
 
 
 def pad_polygons(polygons, num_vertices: int | None = None, num_polygons: int | None = None):
@@ -120,7 +152,9 @@ def pad_polygons(polygons, num_vertices: int | None = None, num_polygons: int | 
     return vertices, velocity, active
 
 
-def build_scene(scenario: Scenario, dtype=None, num_vertices: int | None = None, num_polygons: int | None = None) -> Scene:
+def build_scene(
+    scenario: Scenario, dtype=None, num_vertices: int | None = None, num_polygons: int | None = None
+) -> Scene:
     """The planar scenario as a :class:`Scene` pytree, obstacles padded to (at least) the given sizes."""
     dtype = dtype or default_dtype()
     vertices, velocity, active = pad_polygons(scenario.obstacles, num_vertices, num_polygons)
@@ -140,17 +174,42 @@ def build_scene(scenario: Scenario, dtype=None, num_vertices: int | None = None,
     )
 
 
+def padding(scenarios: list[Scenario]) -> dict:
+    """The :func:`build_scene` sizes that give every one of ``scenarios`` the same shapes."""
+    V = max(max((len(p.vertices) for p in s.obstacles), default=3) for s in scenarios)
+    return {"num_vertices": V, "num_polygons": max(len(s.obstacles) for s in scenarios)}
+
+
 def to_toml(scenario: Scenario) -> str:
     """A planar scenario file that loads back to ``scenario``."""
     f = lambda xs: "[" + ", ".join(f"{x:.10g}" for x in xs) + "]"
-    lines = [f'name = "{scenario.name}"', "", "[arm]", f"lengths = {f(scenario.lengths)}",
-             f"base = {f(scenario.base)}", f"initial_angles_deg = {f(np.degrees(scenario.initial_angles))}",
-             f"link_radius = {scenario.link_radius:.10g}", "", "[controller]"]
+    lines = [
+        f'name = "{scenario.name}"',
+        "",
+        "[arm]",
+        f"lengths = {f(scenario.lengths)}",
+        f"base = {f(scenario.base)}",
+        f"initial_angles_deg = {f(np.degrees(scenario.initial_angles))}",
+        f"link_radius = {scenario.link_radius:.10g}",
+        "",
+        "[controller]",
+    ]
     for key, value in scenario.controller.items():
         lines.append(f'{key} = "{value}"' if isinstance(value, str) else f"{key} = {value:.10g}")
-    lines += ["", "[path]", "waypoints = [" + ", ".join(f(w) for w in scenario.waypoints) + "]",
-              f"steps = {scenario.steps}", "", "[simulation]", f"dt = {scenario.dt:.10g}"]
+    lines += [
+        "",
+        "[path]",
+        "waypoints = [" + ", ".join(f(w) for w in scenario.waypoints) + "]",
+        f"steps = {scenario.steps}",
+        "",
+        "[simulation]",
+        f"dt = {scenario.dt:.10g}",
+    ]
     for p in scenario.obstacles:
-        lines += ["", "[[obstacles]]", "vertices = [" + ", ".join(f(v) for v in p.vertices) + "]",
-                  f"velocity = {f(p.velocity)}"]
+        lines += [
+            "",
+            "[[obstacles]]",
+            "vertices = [" + ", ".join(f(v) for v in p.vertices) + "]",
+            f"velocity = {f(p.velocity)}",
+        ]
     return "\n".join(lines) + "\n"

@@ -22,7 +22,11 @@ from ..core.params import DEFAULTS, ControllerParams
 # (:attr:`jaxposture.methods.Method.settings`) are further [controller] keys, valid with that method.
 SCHEMA: dict[str, dict[str, Any]] = {
     "arm": {
-        "dimension": 2, "lengths": None, "base": [0.0, 0.0], "initial_angles_deg": None, "link_radius": 0.0,
+        "dimension": 2,
+        "lengths": None,
+        "base": [0.0, 0.0],
+        "initial_angles_deg": None,
+        "link_radius": 0.0,
         "joint_limits_deg": None,
     },
     "controller": {
@@ -88,8 +92,9 @@ class Scenario:
         if changes.get("method", self.controller["method"]) != self.controller["method"]:
             given -= set(methods.get(self.controller["method"]).setting_names())
         table = {**{k: self.controller[k] for k in given}, **changes}
-        return dataclasses.replace(self, controller=check_controller(table, self.dimension),
-                                   controller_given=frozenset(table))
+        return dataclasses.replace(
+            self, controller=check_controller(table, self.dimension), controller_given=frozenset(table)
+        )
 
 
 def polyline_targets(waypoints: np.ndarray, steps: int) -> np.ndarray:
@@ -228,7 +233,9 @@ def check_reach(waypoints: np.ndarray, base: np.ndarray, reach: float) -> None:
     for i, w in enumerate(waypoints):
         dist = float(np.linalg.norm(w - base))
         if dist > reach:
-            raise ConfigError(f"path.waypoints[{i}]: {w.tolist()} is {dist:.4g} from the base, beyond the arm's reach {reach:.4g}")
+            raise ConfigError(
+                f"path.waypoints[{i}]: {w.tolist()} is {dist:.4g} from the base, beyond the arm's reach {reach:.4g}"
+            )
 
 
 def check_start(waypoints: np.ndarray, tip: np.ndarray, reach: float) -> None:
@@ -257,10 +264,17 @@ def controller_defaults(method: str) -> dict[str, Any]:
     d = methods.defaults_for(method)
     m = methods.get(method)
     own = {} if m.settings is None else {name: getattr(m.settings, name) for name in m.setting_names()}
-    return {"method": method, "safe_distance": d["safe_distance"], "rotation_step_deg": math.degrees(d["rotation_step"]),
-            "null_space_gain": d["null_space_gain"], "tracking_gain": d["tracking_gain"], "damping": d["damping"],
-            "singular_threshold": d["singular_threshold"], "max_joint_step_deg": math.degrees(d["max_joint_step"]),
-            **own}
+    return {
+        "method": method,
+        "safe_distance": d["safe_distance"],
+        "rotation_step_deg": math.degrees(d["rotation_step"]),
+        "null_space_gain": d["null_space_gain"],
+        "tracking_gain": d["tracking_gain"],
+        "damping": d["damping"],
+        "singular_threshold": d["singular_threshold"],
+        "max_joint_step_deg": math.degrees(d["max_joint_step"]),
+        **own,
+    }
 
 
 def check_controller(table: dict, dimension: int = 2) -> dict:
@@ -268,7 +282,9 @@ def check_controller(table: dict, dimension: int = 2) -> dict:
     method = table.get("method", SCHEMA["controller"]["method"])
     valid = methods.names(dimension)
     if not isinstance(method, str) or method not in valid:
-        raise ConfigError(f"controller.method: unknown method {method!r} for a {dimension}-D arm (valid: {', '.join(valid)})")
+        raise ConfigError(
+            f"controller.method: unknown method {method!r} for a {dimension}-D arm (valid: {', '.join(valid)})"
+        )
     m = methods.get(method)
     check_keys(table, {**SCHEMA["controller"], **dict.fromkeys(m.setting_names())}, "controller.")
     out = {**controller_defaults(method), **table}
@@ -279,7 +295,9 @@ def check_controller(table: dict, dimension: int = 2) -> dict:
     positive(out["rotation_step_deg"], "controller.rotation_step_deg")
     positive(out["null_space_gain"], "controller.null_space_gain", allow_zero=True)
     if not 0 < out["tracking_gain"] <= 2:
-        raise ConfigError(f"controller.tracking_gain: must be in (0, 2] for a stable loop, got {out['tracking_gain']:g}")
+        raise ConfigError(
+            f"controller.tracking_gain: must be in (0, 2] for a stable loop, got {out['tracking_gain']:g}"
+        )
     positive(out["damping"], "controller.damping", allow_zero=True)
     positive(out["singular_threshold"], "controller.singular_threshold")
     positive(out["max_joint_step_deg"], "controller.max_joint_step_deg")

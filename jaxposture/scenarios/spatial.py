@@ -25,10 +25,24 @@ import numpy as np
 from ..scene import Scene
 from ..spatial.geometry import Polyhedron, prepare_polyhedron
 from ..spatial.kinematics import SpatialArm
-from ..spatial.obstacles import spatial_obstacles
+from ..spatial.obstacles import hull_sizes, spatial_obstacles
 from .schema import (
-    SCHEMA, ConfigError, Scenario, array, check_controller, check_dt, check_keys, check_lengths, check_reach,
-    check_start, check_title, check_waypoints, default_dtype, number, obstacle_entries, positive,
+    SCHEMA,
+    ConfigError,
+    Scenario,
+    array,
+    check_controller,
+    check_dt,
+    check_keys,
+    check_lengths,
+    check_reach,
+    check_start,
+    check_title,
+    check_waypoints,
+    default_dtype,
+    number,
+    obstacle_entries,
+    positive,
 )
 
 ORIGIN = [0.0, 0.0, 0.0]
@@ -132,13 +146,26 @@ def parse(data: dict, name: str = "") -> SpatialScenario:
     check_start(waypoints, joint_positions(lengths, base, angles)[-1], reach)
     title = check_title(data, name)
     return SpatialScenario(
-        title, lengths, base, angles, radius, controller, waypoints, steps, dt, tuple(obstacles), limits,
+        title,
+        lengths,
+        base,
+        angles,
+        radius,
+        controller,
+        waypoints,
+        steps,
+        dt,
+        tuple(obstacles),
+        limits,
         controller_given=frozenset(data.get("controller", {})),
     )
 
 
 def build_scene(
-    scenario: SpatialScenario, dtype=None, num_vertices: int | None = None, num_polygons: int | None = None,
+    scenario: SpatialScenario,
+    dtype=None,
+    num_vertices: int | None = None,
+    num_polygons: int | None = None,
     sizes: tuple[int, int, int, int] | None = None,
 ) -> Scene:
     """The scenario as a :class:`Scene` of a SpatialArm and SpatialObstacles, obstacles padded
@@ -152,8 +179,12 @@ def build_scene(
         joint_limits=None if scenario.joint_limits is None else jnp.asarray(scenario.joint_limits, dtype),
     )
     obstacles = spatial_obstacles(
-        [o.hull for o in scenario.obstacles], [o.velocity for o in scenario.obstacles], dtype,
-        num_vertices or 0, num_polygons or 0, sizes,
+        [o.hull for o in scenario.obstacles],
+        [o.velocity for o in scenario.obstacles],
+        dtype,
+        num_vertices or 0,
+        num_polygons or 0,
+        sizes,
     )
     return Scene(
         arm=arm,
@@ -164,6 +195,12 @@ def build_scene(
     )
 
 
+def padding(scenarios: list[SpatialScenario]) -> dict:
+    """The :func:`build_scene` sizes that give every one of ``scenarios`` the same shapes."""
+    counts = hull_sizes([o.hull for s in scenarios for o in s.obstacles])
+    return {"num_polygons": max(len(s.obstacles) for s in scenarios), "sizes": counts}
+
+
 def to_toml(scenario: SpatialScenario) -> str:
     """A 3-D scenario file that loads back to ``scenario`` (obstacles as their hulls' corners)."""
 
@@ -171,16 +208,30 @@ def to_toml(scenario: SpatialScenario) -> str:
         x = np.asarray(x)
         return "[" + ", ".join(f(v) for v in x) + "]" if x.ndim else f"{float(x):.10g}"
 
-    lines = [f'name = "{scenario.name}"', "", "[arm]", "dimension = 3", f"lengths = {f(scenario.lengths)}",
-             f"base = {f(scenario.base)}", f"initial_angles_deg = {f(np.degrees(scenario.initial_angles))}",
-             f"link_radius = {scenario.link_radius:.10g}"]
+    lines = [
+        f'name = "{scenario.name}"',
+        "",
+        "[arm]",
+        "dimension = 3",
+        f"lengths = {f(scenario.lengths)}",
+        f"base = {f(scenario.base)}",
+        f"initial_angles_deg = {f(np.degrees(scenario.initial_angles))}",
+        f"link_radius = {scenario.link_radius:.10g}",
+    ]
     if scenario.joint_limits is not None:
         lines.append(f"joint_limits_deg = {f(np.degrees(scenario.joint_limits))}")
     lines += ["", "[controller]"]
     for key, value in scenario.controller.items():
         lines.append(f'{key} = "{value}"' if isinstance(value, str) else f"{key} = {value:.10g}")
-    lines += ["", "[path]", f"waypoints = {f(scenario.waypoints)}", f"steps = {scenario.steps}", "",
-              "[simulation]", f"dt = {scenario.dt:.10g}"]
+    lines += [
+        "",
+        "[path]",
+        f"waypoints = {f(scenario.waypoints)}",
+        f"steps = {scenario.steps}",
+        "",
+        "[simulation]",
+        f"dt = {scenario.dt:.10g}",
+    ]
     for o in scenario.obstacles:
         lines += ["", "[[obstacles]]", f"vertices = {f(o.vertices)}", f"velocity = {f(o.velocity)}"]
     return "\n".join(lines) + "\n"

@@ -16,7 +16,17 @@ Arm = SpatialArm
 Obstacles = SpatialObstacles
 
 __all__ = [
-    "DIMENSION", "Arm", "SpatialArm", "Obstacles", "SpatialObstacles", "joint_positions", "end_effector",
-    "jacobian", "clearance", "posture_velocity", "potential_field_velocity", "maciejewski_klein_velocity",
+    "DIMENSION",
+    "Arm",
+    "SpatialArm",
+    "Obstacles",
+    "SpatialObstacles",
+    "joint_positions",
+    "end_effector",
+    "jacobian",
+    "clearance",
+    "posture_velocity",
+    "potential_field_velocity",
+    "maciejewski_klein_velocity",
     "velocity_damper_velocity",
 ]

@@ -22,7 +22,6 @@ from .geometry import escape_terms
 from .kinematics import SpatialArm, jacobian, joint_axes, joint_positions
 
 
-
 def pair_terms(arm: SpatialArm, theta: jax.Array, obstacles, active: jax.Array):
     """H (n+1, 3) and, per link and obstacle, clearance d (n, P) (inf for padding), closest link
     point h (n, P, 3) and unit escape direction (n, P, 3)."""
@@ -69,6 +68,7 @@ def maciejewski_klein_velocity(arm, theta, obstacles, active, end_effector_motio
     columns = jnp.cross(joint_axes(theta), lever[:, None, :])  # (n, 2, 3)
     moves = jnp.arange(n) <= link
     J_o = jnp.where(moves[:, None, None], columns, 0.0).reshape(2 * n, 3).T  # (3, 2n)
-    z = escape_in_null_space(jacobian(arm, theta), J_o, d[link, polyhedron], normal[link, polyhedron],
-                             end_effector_motion, params)
+    z = escape_in_null_space(
+        jacobian(arm, theta), J_o, d[link, polyhedron], normal[link, polyhedron], end_effector_motion, params
+    )
     return z.reshape(theta.shape)

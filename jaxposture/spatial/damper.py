@@ -23,8 +23,14 @@ def _settings(params: ControllerParams, settings: DamperSettings | None) -> Damp
     return DamperSettings() if params.settings is None else params.settings
 
 
-def damper_rows(arm: SpatialArm, theta: jax.Array, obstacles, active: jax.Array, params: ControllerParams,
-                settings: DamperSettings | None = None) -> tuple[jax.Array, jax.Array]:
+def damper_rows(
+    arm: SpatialArm,
+    theta: jax.Array,
+    obstacles,
+    active: jax.Array,
+    params: ControllerParams,
+    settings: DamperSettings | None = None,
+) -> tuple[jax.Array, jax.Array]:
     """The velocity dampers of :func:`jaxposture.planar.damper.damper_rows` for a spatial arm:
     (A: (n·P, 2n), upper: (n·P,)), with A Δθ.reshape(-1) ≤ upper."""
     settings = _settings(params, settings)
@@ -35,9 +41,15 @@ def damper_rows(arm: SpatialArm, theta: jax.Array, obstacles, active: jax.Array,
     return rows.reshape(-1, 2 * n), damper_bounds(d, near, params, settings.stop_fraction).reshape(-1)
 
 
-def velocity_damper_velocity(arm: SpatialArm, theta: jax.Array, obstacles, active: jax.Array,
-                             end_effector_motion: jax.Array, params: ControllerParams,
-                             settings: DamperSettings | None = None) -> jax.Array:
+def velocity_damper_velocity(
+    arm: SpatialArm,
+    theta: jax.Array,
+    obstacles,
+    active: jax.Array,
+    end_effector_motion: jax.Array,
+    params: ControllerParams,
+    settings: DamperSettings | None = None,
+) -> jax.Array:
     """z: (n, 2) for which Eq. 3 takes the velocity-damper QP's step (as
     :func:`jaxposture.planar.damper.velocity_damper_velocity`) [rad/step]; ``settings`` None
     takes those in ``params``, else the defaults."""

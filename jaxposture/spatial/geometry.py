@@ -41,18 +41,15 @@ here (XLA copies an unrolled loop's cheap chains into every consumer) and compil
 
 from __future__ import annotations
 
-import itertools
-
 import jax
 import jax.numpy as jnp
 import numpy as np
 
-from ..core.hull import MAX_POINTS, convex_hull_faces, np_cross
+from ..core.hull import convex_hull_faces, np_cross
 from ..core.numerics import safe_inverse, safe_sqrt
 from ..core.pytree import pytree_dataclass
 
 Array = jax.Array
-
 
 
 @pytree_dataclass
@@ -85,9 +82,7 @@ def prepare_polyhedron(vertices) -> Polyhedron:
     """
     points, faces = convex_hull_faces(vertices)
     corners = sorted({i for ring in faces for i in ring})
-    edges = sorted(
-        {(min(i, j), max(i, j)) for ring in faces for i, j in zip(ring, ring[1:] + ring[:1])}
-    )
+    edges = sorted({(min(i, j), max(i, j)) for ring in faces for i, j in zip(ring, ring[1:] + ring[:1])})
     face_points, normals = [], []
     for ring in faces:
         corner = points[ring]
@@ -171,8 +166,6 @@ def _check(p0: Array, p1: Array, polyhedron: Polyhedron) -> None:
     assert c.ndim == 2 and c.shape[1] == 3, f"face_points must be (F, 3), got {c.shape}"
     assert n.shape == c.shape, f"normals must be (F, 3) like face_points, got {n.shape}"
     assert u.ndim == 2 and u.shape[1] == 3, f"edge_directions must be (D, 3), got {u.shape}"
-
-
 
 
 # Points and directions are triples of arrays: (x, y, z), each () or one entry per feature.
@@ -260,27 +253,31 @@ def _closest_pair(p0, p1, polyhedron: Polyhedron):
     def on_face(height):
         return jnp.all(same | (height[:, None] <= height[None, :] * cosine), axis=0)
 
-    squared = jnp.concatenate([
-        _dot(gap_vertex, gap_vertex),
-        jnp.where(line_ok, _dot(gap_line, gap_line), jnp.inf),
-        _dot(gap0, gap0),
-        _dot(gap1, gap1),
-        jnp.where(on_face(height0), height0 * height0, jnp.inf),
-        jnp.where(on_face(height1), height1 * height1, jnp.inf),
-    ])
+    squared = jnp.concatenate(
+        [
+            _dot(gap_vertex, gap_vertex),
+            jnp.where(line_ok, _dot(gap_line, gap_line), jnp.inf),
+            _dot(gap0, gap0),
+            _dot(gap1, gap1),
+            jnp.where(on_face(height0), height0 * height0, jnp.inf),
+            jnp.where(on_face(height1), height1 * height1, jnp.inf),
+        ]
+    )
     best = jnp.argmin(squared)
     E, F = t0.shape[0], height0.shape[0]
     ends = [jnp.full((count,), end, t0.dtype) for count in (E, F) for end in (0.0, 1.0)]
     tau = jnp.concatenate([tau_vertex, tau_line, *ends[:2], *ends[2:]])[best]
     k = tuple(
-        jnp.concatenate([
-            v[i],
-            a[i] + t_line * e[i],
-            a[i] + t0 * e[i],
-            a[i] + t1 * e[i],
-            p0[i] - height0 * n[i],
-            p1[i] - height1 * n[i],
-        ])[best]
+        jnp.concatenate(
+            [
+                v[i],
+                a[i] + t_line * e[i],
+                a[i] + t0 * e[i],
+                a[i] + t1 * e[i],
+                p0[i] - height0 * n[i],
+                p1[i] - height1 * n[i],
+            ]
+        )[best]
         for i in range(3)
     )
     return _add(p0, _scale(s, tau)), k
@@ -343,9 +340,7 @@ def _unsigned(p0, p1, polyhedron: Polyhedron):
     return safe_sqrt(_dot(gap, gap)), h, k
 
 
-def segment_polyhedron_distance(
-    p0: Array, p1: Array, polyhedron: Polyhedron
-) -> tuple[Array, Array, Array]:
+def segment_polyhedron_distance(p0: Array, p1: Array, polyhedron: Polyhedron) -> tuple[Array, Array, Array]:
     """Minimum distance between a segment and a solid convex polyhedron, with closest points.
 
     Args:

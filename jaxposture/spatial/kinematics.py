@@ -38,7 +38,6 @@ class SpatialArm:
         return self.lengths.shape[-1]
 
 
-
 def rotation(angle1: jax.Array, angle2: jax.Array) -> jax.Array:
     """(3, 3) R(θ_1, θ_2) = R_z(θ_1) R_y(θ_2) of Eq. (16)."""
     c1, s1, c2, s2 = jnp.cos(angle1), jnp.sin(angle1), jnp.cos(angle2), jnp.sin(angle2)

@@ -8,11 +8,11 @@ The 3-D counterpart of :mod:`jaxposture.planar.obstacles`. A spatial episode is 
 
 from __future__ import annotations
 
+from typing import Callable
+
 import jax
 import jax.numpy as jnp
 import numpy as np
-
-from typing import Callable
 
 from ..core.pytree import pytree_dataclass
 from .geometry import Polyhedron, pad_polyhedra, prepare_polyhedron, signed_distance, translate_polyhedron
@@ -51,7 +51,11 @@ _NOWHERE = np.array(list(np.ndindex(2, 2, 2)), float) + 1e6
 
 
 def spatial_obstacles(
-    hulls, velocities, dtype=jnp.float32, num_vertices: int = 0, num_polyhedra: int = 0,
+    hulls,
+    velocities,
+    dtype=jnp.float32,
+    num_vertices: int = 0,
+    num_polyhedra: int = 0,
     sizes: tuple[int, int, int, int] | None = None,
 ) -> SpatialObstacles:
     """Prepared hulls (host-side :class:`Polyhedron`s) and (P, 3) velocities as a pytree.
@@ -83,8 +87,9 @@ def hull_sizes(hulls) -> tuple[int, int, int, int]:
     return tuple(max(c) for c in zip(*counts)) if counts else (0, 0, 0, 0)
 
 
-def clearance(arm: SpatialArm, theta: jax.Array, polyhedra, active: jax.Array, distance: Callable | None = None
-              ) -> jax.Array:
+def clearance(
+    arm: SpatialArm, theta: jax.Array, polyhedra, active: jax.Array, distance: Callable | None = None
+) -> jax.Array:
     """() smallest signed distance between any link (a capsule of arm.radius) and any obstacle.
 
     Args: theta (n, 2) [rad]; polyhedra a Polyhedron with (P, ...) leaves, or any pytree of (P, ...)

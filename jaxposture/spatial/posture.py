@@ -34,9 +34,6 @@ PairTerms = Callable[[jax.Array, jax.Array, Any], tuple[jax.Array, jax.Array, ja
 Obstacles = Any  # a pytree, every leaf (P, ...)
 
 
-
-
-
 def _rotate_about(v: jax.Array, axis: jax.Array, angle: jax.Array) -> jax.Array:
     """v turned by ``angle`` about the unit ``axis`` (Rodrigues)."""
     c, s = jnp.cos(angle), jnp.sin(angle)
@@ -56,10 +53,9 @@ def tilt_axis(orientation: jax.Array, reference: jax.Array) -> jax.Array:
     return safe_normalize(jnp.cross(z, orientation) + weight * jnp.cross(z, reference))
 
 
-def squared_distance(
-    angles: jax.Array, pivot: jax.Array, lever: jax.Array, k: jax.Array
-) -> jax.Array:
-    """d_ij²(θ̃_i1, θ̃_i2), Eq. (19) in 3-D (the planar :func:`jaxposture.planar.posture.squared_distance`): squared distance from the rotated closest point to k.
+def squared_distance(angles: jax.Array, pivot: jax.Array, lever: jax.Array, k: jax.Array) -> jax.Array:
+    """d_ij²(θ̃_i1, θ̃_i2), Eq. (19) in 3-D: squared distance from the rotated closest point to k
+    (as the planar :func:`jaxposture.planar.posture.squared_distance`).
 
     Args:
       angles: (2,) spherical angles (θ̃_i1, θ̃_i2) of the link direction [rad] (Eq. 17).
@@ -71,9 +67,7 @@ def squared_distance(
     return jnp.sum((h - k) ** 2)
 
 
-def scaled_gradient(
-    orientation: jax.Array, lever: jax.Array, normal: jax.Array, axis: jax.Array
-) -> jax.Array:
+def scaled_gradient(orientation: jax.Array, lever: jax.Array, normal: jax.Array, axis: jax.Array) -> jax.Array:
     """Eq. (23), derived by hand: (1 / (d_ij ‖L_i‖)) · ∂(d_ij²)/∂θ̃_ig for g = 1, 2, as (2,).
 
     With h = A - (s/l) O(θ̃) and, by Eq. (15), ∂O/∂θ̃_i1 = ẑ × O and ∂O/∂θ̃_i2 = k × O
@@ -245,9 +239,7 @@ def posture_velocity(
     the planar pruning of Δθ̃ (end of Sect. 4), which has no one-angle analogue here: a turn of
     link i changes both angles of joint i+1 through the full frame.
     """
-    orientations, _ = desired_orientations(
-        arm, theta, obstacles, active, end_effector_motion, params, distance
-    )
+    orientations, _ = desired_orientations(arm, theta, obstacles, active, end_effector_motion, params, distance)
     desired = joint_angles(orientations, theta)
     if arm.joint_limits is not None:
         desired = jnp.clip(desired, arm.joint_limits[..., 0], arm.joint_limits[..., 1])

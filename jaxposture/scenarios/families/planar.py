@@ -109,8 +109,15 @@ def _clear(poly, joints, waypoints, base_links_gap=1.0, arm_gap=0.35, path_gap=0
     return all(_segment_polygon_gap(a, b, poly) >= path_gap for a, b in zip(waypoints[:-1], waypoints[1:]))
 
 
-def make_scene(family: str, seed: int, num_links: int = 10, num_obstacles: int = 8, reach: float = 20.0,
-               steps: int = 400, safe_distance: float = 0.7) -> Scenario:
+def make_scene(
+    family: str,
+    seed: int,
+    num_links: int = 10,
+    num_obstacles: int = 8,
+    reach: float = 20.0,
+    steps: int = 400,
+    safe_distance: float = 0.7,
+) -> Scenario:
     """One valid random planar scene of ``family`` (see :data:`FAMILIES`), reproducible from ``seed``."""
     if family not in FAMILIES:
         raise ValueError(f"unknown family {family!r} (valid: {', '.join(FAMILIES)})")

@@ -31,7 +31,8 @@ def _segment_point_distance(a: np.ndarray, b: np.ndarray, p: np.ndarray) -> floa
 def _rotation(angle1: float, angle2: float) -> np.ndarray:
     c1, s1, c2, s2 = np.cos(angle1), np.sin(angle1), np.cos(angle2), np.sin(angle2)
     return np.array([[c1, -s1, 0.0], [s1, c1, 0.0], [0.0, 0.0, 1.0]]) @ np.array(
-        [[c2, 0.0, s2], [0.0, 1.0, 0.0], [-s2, 0.0, c2]])
+        [[c2, 0.0, s2], [0.0, 1.0, 0.0], [-s2, 0.0, c2]]
+    )
 
 
 def _chain(lengths: np.ndarray, angles: np.ndarray) -> np.ndarray:
@@ -55,8 +56,9 @@ def _arm(rng: np.random.Generator, n: int, reach: float) -> tuple[np.ndarray, np
     return lengths, np.radians(angles)
 
 
-def _tracker_poses(lengths: np.ndarray, angles: np.ndarray, targets: np.ndarray, every: int = 20,
-                   max_step: float = np.radians(2.0)) -> np.ndarray:
+def _tracker_poses(
+    lengths: np.ndarray, angles: np.ndarray, targets: np.ndarray, every: int = 20, max_step: float = np.radians(2.0)
+) -> np.ndarray:
     """(K, n+1, 3) joints every ``every`` steps of the plain pseudoinverse tracker on ``targets``
     (closed loop, dead-beat, the step scaled to |Δθ_i| ≤ max_step), without obstacles: where
     the arm's body goes when nothing steers it. Host-side NumPy, so scenes do not depend on
@@ -108,7 +110,9 @@ def _clear(centre, radius, joints, waypoints, base_links_gap=1.0, arm_gap=0.35, 
     for i in range(len(joints) - 1):
         if _segment_point_distance(joints[i], joints[i + 1], centre) - radius < (base_links_gap if i < 2 else arm_gap):
             return False
-    return all(_segment_point_distance(a, b, centre) - radius >= path_gap for a, b in zip(waypoints[:-1], waypoints[1:]))
+    return all(
+        _segment_point_distance(a, b, centre) - radius >= path_gap for a, b in zip(waypoints[:-1], waypoints[1:])
+    )
 
 
 def _polyhedron(rng: np.random.Generator, centre: np.ndarray, radius: float) -> np.ndarray:
@@ -119,8 +123,15 @@ def _polyhedron(rng: np.random.Generator, centre: np.ndarray, radius: float) -> 
     return centre + radius * rng.uniform(0.75, 1.0, (count, 1)) * directions
 
 
-def make_scene(family: str, seed: int, num_links: int = 10, num_obstacles: int = 8, reach: float = 20.0,
-               steps: int = 400, safe_distance: float = 0.7) -> Scenario:
+def make_scene(
+    family: str,
+    seed: int,
+    num_links: int = 10,
+    num_obstacles: int = 8,
+    reach: float = 20.0,
+    steps: int = 400,
+    safe_distance: float = 0.7,
+) -> Scenario:
     """One valid random 3-D scene of ``family`` (see :data:`FAMILIES`), reproducible from ``seed``."""
     if family not in FAMILIES:
         raise ValueError(f"unknown family {family!r} (valid: {', '.join(FAMILIES)})")
@@ -132,7 +143,7 @@ def make_scene(family: str, seed: int, num_links: int = 10, num_obstacles: int =
     duration = steps * dt
     targets = polyline_targets(waypoints, steps)
     poses = _tracker_poses(lengths, angles, targets)
-    swept = poses[len(poses) // 4:]  # from a quarter of the episode on
+    swept = poses[len(poses) // 4 :]  # from a quarter of the episode on
     obstacles: list[tuple[np.ndarray, np.ndarray, np.ndarray, float]] = []  # points, velocity, centre, radius
     tries = 0
     while len(obstacles) < num_obstacles and tries < 400:
@@ -164,8 +175,7 @@ def make_scene(family: str, seed: int, num_links: int = 10, num_obstacles: int =
         if not _clear(centre, size, joints, waypoints):
             continue
         if np.any(velocity) and not all(
-            _clear(centre + t * velocity, size, joints[:3], waypoints, arm_gap=0.0)
-            for t in np.linspace(0, duration, 9)
+            _clear(centre + t * velocity, size, joints[:3], waypoints, arm_gap=0.0) for t in np.linspace(0, duration, 9)
         ):
             continue
         if any(np.linalg.norm(centre - c) < size + r for _, _, c, r in obstacles):
@@ -173,8 +183,12 @@ def make_scene(family: str, seed: int, num_links: int = 10, num_obstacles: int =
         obstacles.append((_polyhedron(rng, centre, size), velocity, centre, size))
     data = {
         "name": f"{family}-{num_links}-{seed}",
-        "arm": {"dimension": 3, "lengths": lengths.tolist(), "base": [0.0, 0.0, 0.0],
-                "initial_angles_deg": np.degrees(angles).tolist()},
+        "arm": {
+            "dimension": 3,
+            "lengths": lengths.tolist(),
+            "base": [0.0, 0.0, 0.0],
+            "initial_angles_deg": np.degrees(angles).tolist(),
+        },
         "controller": {"safe_distance": safe_distance},
         "path": {"waypoints": waypoints.tolist(), "steps": steps},
         "simulation": {"dt": dt},

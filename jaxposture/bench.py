@@ -15,6 +15,7 @@ import jax.numpy as jnp
 import numpy as np
 
 from . import scenarios
+from .arms import clearance
 from .batch import compiled_rollout, device_mesh, place
 from .core import compiling
 from .scenarios import Scenario
@@ -101,7 +102,7 @@ def python_loop(scenario: Scenario, arms: int, steps: int) -> dict:
         theta, _ = posture_step(
             arm, obstacles.at(k * scene.dt), obstacles.active, theta, scene.targets[k], scene.targets[k + 1], params
         )
-        return theta, arms.clearance(arm, theta, obstacles.at((k + 1) * scene.dt), obstacles.active)
+        return theta, clearance(arm, theta, obstacles.at((k + 1) * scene.dt), obstacles.active)
 
     thetas = batched_scene(scene, arms).theta0
     jax.block_until_ready(step(thetas[0], 0))

@@ -103,7 +103,7 @@ _COST = {
     "test_baselines3d.py": 36,
     "test_baselines.py": 33,
     "test_damper.py": 30,
-    "test_readme.py": 28,
+    "test_readme.py": 55,
     "test_batch.py": 27,
     "test_rollout.py": 26,
     "test_geometry3d.py": 24,
@@ -120,6 +120,7 @@ _COST = {
     "test_cli.py": 9,
     "test_fast_paths.py": 9,
     "test_kinematics.py": 9,
+    "test_methods.py": 18,
 }
 
 

@@ -17,10 +17,10 @@ _KINDS: dict[type, ModuleType] = {planar.Arm: planar, spatial.Arm: spatial}
 
 def kind(arm) -> ModuleType:
     """The subpackage (:mod:`jaxposture.planar` or :mod:`jaxposture.spatial`) that ``arm`` belongs to."""
-    try:
-        return _KINDS[type(arm)]
-    except KeyError:
-        raise TypeError(f"not an arm: {type(arm).__name__} (expected PlanarArm or SpatialArm)") from None
+    for cls, module in _KINDS.items():
+        if isinstance(arm, cls):
+            return module
+    raise TypeError(f"not an arm: {type(arm).__name__} (expected PlanarArm or SpatialArm)")
 
 
 def dimension(arm) -> int:

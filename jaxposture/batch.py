@@ -25,9 +25,10 @@ import jax.numpy as jnp
 import numpy as np
 from jax.sharding import Mesh, NamedSharding, PartitionSpec
 
+from . import methods
 from .core import compiling
 from .core.params import ControllerParams
-from .core.pytree import replace
+from .core.pytree import replace, stack, traced_fields  # noqa: F401 - stack: batch.stack, as before
 from .rollout import Summary, Trajectory, rollout
 from .scene import Scene
 
@@ -65,7 +66,7 @@ def grid(params: ControllerParams, **values: Any) -> ControllerParams:
     names = list(values)
     combos = list(itertools.product(*[np.asarray(values[k]).tolist() for k in names]))
     settings = params.settings
-    own = set() if settings is None else {f.name for f in dataclasses.fields(settings) if not f.metadata.get("static")}
+    own = set(traced_fields(settings))
     shared = {f.name for f in dataclasses.fields(params)} - {"settings"}
     unknown = set(names) - shared - own
     if unknown:
@@ -80,20 +81,8 @@ def grid(params: ControllerParams, **values: Any) -> ControllerParams:
 
     out = {name: column(name, getattr(params, name)) for name in shared}
     if settings is not None:
-        out["settings"] = replace(
-            settings,
-            **{
-                f.name: column(f.name, getattr(settings, f.name))
-                for f in dataclasses.fields(settings)
-                if not f.metadata.get("static")
-            },
-        )
+        out["settings"] = replace(settings, **{name: column(name, getattr(settings, name)) for name in own})
     return ControllerParams(**out)
-
-
-def stack(trees: list) -> Any:
-    """Stack pytrees of equal structure and shapes along a new leading batch axis."""
-    return jax.tree.map(lambda *xs: jnp.stack(xs), *trees)
 
 
 def device_mesh(devices: list | None = None) -> Mesh:
@@ -111,11 +100,15 @@ def initialize_distributed(**kwargs: Any) -> None:
     jax.distributed.initialize(**kwargs)
 
 
-@functools.lru_cache(maxsize=64)
 def compiled_rollout(method, keep_trajectory: bool, scene_axes: Any, params_axes: Any) -> Callable:
     """The jitted ``vmap`` of :func:`~jaxposture.rollout.rollout` that :func:`batch_rollout` runs
-    (call it, or ``.lower(scene, params).compile()``), cached per method, record and axes."""
+    (call it, or ``.lower(scene, params).compile()``), cached per method, record and axes. A name
+    is looked up here, so a method registered anew under an old name gets a program of its own."""
+    return _compiled(methods.get(method), keep_trajectory, scene_axes, params_axes)
 
+
+@functools.lru_cache(maxsize=64)
+def _compiled(method: methods.Method, keep_trajectory: bool, scene_axes: Any, params_axes: Any) -> Callable:
     def one(scene, params):
         return rollout(scene, params, method=method, keep_trajectory=keep_trajectory)
 

@@ -8,7 +8,7 @@ from typing import Any, NamedTuple
 import jax
 import numpy as np
 
-from . import scenarios
+from . import methods, scenarios
 from .core import compiling
 from .rollout import rollout
 from .scenarios import Scenario
@@ -30,7 +30,7 @@ def simulate(scenario: Scenario) -> RunResult:
     params = scenarios.build_params(scenario)
     method = scenario.controller["method"]
     start = time.perf_counter()
-    summary, trajectory = jax.block_until_ready(jitted_rollout(scene, params, method=method))
+    summary, trajectory = jax.block_until_ready(jitted_rollout(scene, params, method=methods.get(method)))
     wall = time.perf_counter() - start
     steps = np.arange(scenario.steps + 1)
     obstacles = np.asarray(scene.obstacles.vertices)[None] + (

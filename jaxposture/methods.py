@@ -23,10 +23,13 @@ import jax.numpy as jnp
 
 from . import arms, planar, spatial
 from .core.params import DEFAULTS, ControllerParams, controller_params
-from .core.pytree import replace
+from .core.pytree import replace, traced_fields
 from .core.qp import DamperSettings
 
 ZFunction = Callable[..., jax.Array]
+
+# Names a method's setting may not take: the shared parameters and the [controller] file keys.
+RESERVED = frozenset(DEFAULTS) | {"method", "rotation_step_deg", "max_joint_step_deg", "settings"}
 
 
 @dataclasses.dataclass(frozen=True, eq=False)  # eq=False: hashed by identity, so a static jit argument
@@ -39,8 +42,8 @@ class Method:
         :data:`jaxposture.core.params.DEFAULTS`, internal units: radians), overriding them.
       settings: the method's own settings, a pytree dataclass instance holding their defaults
         (numbers as traced fields, counts as static fields), or None.
-      bounds: per setting, the open interval (low, high) a scenario file's value must lie in;
-        a setting without bounds must be positive.
+      bounds: per traced setting, the finite open interval (low, high) a scenario file's value
+        must lie in (and tuning keeps it in); a setting without bounds must be positive.
       description: one line, for ``--help`` and the docs.
     """
 
@@ -61,6 +64,16 @@ class Method:
             )
         if self.settings is not None and not dataclasses.is_dataclass(self.settings):
             raise TypeError("Method.settings must be a pytree dataclass instance (jaxposture.core.pytree) or None")
+        clash = set(self.setting_names()) & RESERVED
+        if clash:
+            raise ValueError(f"Method.settings: {sorted(clash)} already name controller parameters; rename the setting")
+        traced = set(self.traced_setting_names())
+        for name, bound in self.bounds.items():
+            if name not in traced:
+                raise ValueError(f"Method.bounds: {name!r} is not a traced setting (settings: {sorted(traced)})")
+            low, high = bound
+            if not (math.isfinite(low) and math.isfinite(high) and low < high):
+                raise ValueError(f"Method.bounds[{name!r}]: expected finite low < high, got {bound!r}")
         object.__setattr__(self, "defaults", types.MappingProxyType(dict(self.defaults)))
         object.__setattr__(self, "bounds", types.MappingProxyType(dict(self.bounds)))
 
@@ -86,9 +99,7 @@ class Method:
 
     def traced_setting_names(self) -> tuple[str, ...]:
         """The settings' traced fields: the ones a sweep or tuning may vary."""
-        if self.settings is None:
-            return ()
-        return tuple(f.name for f in dataclasses.fields(self.settings) if not f.metadata.get("static"))
+        return traced_fields(self.settings)
 
 
 _REGISTRY: dict[str, Method] = {}

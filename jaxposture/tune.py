@@ -37,7 +37,7 @@ from . import methods
 from .batch import batch_rollout
 from .core import compiling
 from .core.params import ControllerParams
-from .core.pytree import replace
+from .core.pytree import replace, traced_fields
 from .rollout import advance
 from .scenarios import ConfigError, Scenario, stack_scenes
 from .scene import Scene
@@ -74,20 +74,13 @@ def _logit(p: jax.Array) -> jax.Array:
     return jnp.log(p / (1.0 - p))
 
 
-def _tuned_settings(params: ControllerParams) -> tuple[str, ...]:
-    settings = params.settings
-    if settings is None:
-        return ()
-    return tuple(f.name for f in dataclasses.fields(settings) if not f.metadata.get("static"))
-
-
 def to_raw(params: ControllerParams, bounds: dict | None = None) -> Raw:
     """The tuned fields of ``params`` as unconstrained values (inverse of :func:`from_raw`).
 
     ``bounds``: per setting, its open interval (:attr:`jaxposture.methods.Method.bounds`)."""
     bounds = bounds or {}
     own = {}
-    for name in _tuned_settings(params):
+    for name in traced_fields(params.settings):
         value = jnp.asarray(getattr(params.settings, name), params.safe_distance.dtype)
         if name in bounds:
             low, high = bounds[name]
@@ -202,7 +195,7 @@ def file_values(params: ControllerParams) -> dict[str, float]:
         "null_space_gain": float(params.null_space_gain),
         "tracking_gain": float(params.tracking_gain),
         "damping": float(params.damping),
-        **{name: float(getattr(params.settings, name)) for name in _tuned_settings(params)},
+        **{name: float(getattr(params.settings, name)) for name in traced_fields(params.settings)},
     }
 
 
@@ -229,7 +222,8 @@ def tune(
     worse; the result keeps the iterate of lowest training loss, which may be ``base`` itself.
     """
     target = base.safe_distance
-    bounds = methods.get(method).bounds
+    method = methods.get(method)  # looked up once, outside the compiled loss (a name is only its key)
+    bounds = method.bounds
 
     @jax.jit
     def update(raw, state, grad):

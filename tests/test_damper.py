@@ -228,3 +228,18 @@ def test_vmap_equals_a_loop_and_joint_limits_hold():
     after = thetas + batched
     assert np.all(after >= limits[None, :, 0] - 1e-12) and np.all(after <= limits[None, :, 1] + 1e-12)
     assert jp.METHODS["velocity-damper"].planar is damper.velocity_damper_velocity  # what rollouts call
+
+
+def test_the_methods_settings_in_params_change_its_step():
+    """A stop fraction given in params.settings (as a scenario file or a sweep gives it) reaches
+    the QP: with link 3 0.3 from the polygon, d_stop = 0.05 d_s allows an approach that 0.3 d_s
+    does not (one compiled function for both: the settings are traced)."""
+    arm, theta, vertices, active, right = _scene(gap=0.3)
+    motion = 0.1 * right + jnp.array([0.0, -0.02])
+    step = jax.jit(damper.velocity_damper_step)
+    default = jp.methods.default_params("velocity-damper", jnp.float64)
+    loose = jp.methods.default_params("velocity-damper", jnp.float64, stop_fraction=0.05)
+    a, b = (np.asarray(step(arm, theta, vertices, active, motion, p)) for p in (default, loose))
+    assert np.max(np.abs(a - b)) > 1e-6
+    rows, bound = damper.damper_rows(arm, theta, vertices, active, loose)
+    assert np.all(np.asarray(rows) @ b <= np.asarray(bound) + 1e-5)

@@ -62,27 +62,33 @@ def _package_of(name: str, path: Path) -> list[str]:
     return parts if path.name == "__init__.py" else parts[:-1]
 
 
+def _key(parts: list[str]) -> str:
+    return ".".join(parts) if parts else "__init__"  # the package's own __init__
+
+
 def _imports(name: str, path: Path) -> set[str]:
-    """The package modules ``name`` imports, anywhere in its source."""
+    """The package modules ``name`` imports, anywhere in its source (function bodies included).
+
+    ``from X import a`` is an import of the module X.a where there is one, else of X itself."""
     found = set()
     for node in ast.walk(ast.parse(path.read_text())):
-        targets = []
         if isinstance(node, ast.Import):
-            targets = [alias.name for alias in node.names]
+            for alias in node.names:
+                if alias.name == "jaxposture" or alias.name.startswith("jaxposture."):
+                    found.add(_key(alias.name.split(".")[1:]))
         elif isinstance(node, ast.ImportFrom):
             if node.level:
-                base = _package_of(name, path)[: len(_package_of(name, path)) - node.level + 1]
-                stem = ".".join(base + ([node.module] if node.module else []))
+                package = _package_of(name, path)
+                stem = package[: len(package) - node.level + 1] + (node.module.split(".") if node.module else [])
+            elif node.module and (node.module == "jaxposture" or node.module.startswith("jaxposture.")):
+                stem = node.module.split(".")[1:]
             else:
-                stem = node.module or ""
-                if not stem.startswith("jaxposture"):
-                    continue
-                stem = stem.removeprefix("jaxposture").removeprefix(".")
-            targets = [f"{stem}.{alias.name}".strip(".") for alias in node.names] + [stem]
-        for target in targets:
-            target = target.removeprefix("jaxposture.") if target.startswith("jaxposture.") else target
-            if target in MODULES and target != name:
-                found.add(target)
+                continue
+            for alias in node.names:
+                found.add(_key(stem + [alias.name]) if _key(stem + [alias.name]) in MODULES else _key(stem))
+    found.discard(name)
+    unknown = found - set(MODULES)
+    assert not unknown, f"{name} imports {sorted(unknown)}, which are not modules of the package"
     return found
 
 
@@ -109,8 +115,6 @@ def test_no_import_cycles():
     def visit(name, stack):
         state[name] = 1
         for target in GRAPH[name]:
-            if target.startswith(name + "."):  # a package importing its own submodules
-                continue
             if state.get(target) == 1:
                 cycle = stack[stack.index(target) :] + [target]
                 raise AssertionError("import cycle: " + " -> ".join(cycle))
@@ -126,5 +130,8 @@ def test_no_import_cycles():
 def test_the_reader_sees_late_imports(tmp_path):
     """An import inside a function counts (a cycle cannot be dodged that way), relative or absolute."""
     probe = tmp_path / "probe.py"
-    probe.write_text("def f():\n    from ..rollout import rollout\n    import jaxposture.batch\n    return rollout\n")
-    assert _imports("core.probe", probe) == {"rollout", "batch"}
+    probe.write_text(
+        "def f():\n    from ..rollout import rollout\n    import jaxposture.batch\n"
+        "    from jaxposture import METHODS\n    from . import linalg\n    return rollout\n"
+    )
+    assert _imports("core.probe", probe) == {"rollout", "batch", "__init__", "core.linalg"}

@@ -2,7 +2,6 @@
 everything that takes a method name (a scenario file, --method, compare, sweep, tune), with its
 own setting traced so that sweeps and gradients reach it; and the registry's refusals."""
 
-import dataclasses
 import json
 import math
 from pathlib import Path
@@ -13,8 +12,10 @@ import numpy as np
 import pytest
 
 import jaxposture as jp
-from jaxposture import cli, compare, config, methods, sweep, tune
+from jaxposture import batch, cli, compare, config, methods, sweep, tune
+from jaxposture.cli.tune import run_tune
 from jaxposture.core.pytree import pytree_dataclass
+from jaxposture.core.qp import damper_settings
 
 ROOT = Path(__file__).resolve().parents[1]
 
@@ -130,6 +131,18 @@ def test_tuning_reaches_its_setting(registered, tmp_path):
     assert float(tuned.settings.gain) == pytest.approx(0.005)  # the round trip through the bounds' sigmoid
 
 
+def test_jaxposture_tune_tunes_it_and_writes_its_setting(registered, tmp_path):
+    """run_tune (what `jaxposture tune` runs) on the method: held-out scenes carry its setting too."""
+    scenario = config.load(_file(tmp_path, method="straighten", gain=0.005))
+    out = tmp_path / "tuned"
+    report = run_tune(scenario, out, iterations=1, train_steps=10, dtype=jnp.float64)
+    assert "gain" in report["tuned"] and 0 < report["tuned"]["gain"] < 1
+    tuned = config.load(out / "tuned.toml")
+    assert tuned.controller["method"] == "straighten" and tuned.controller["gain"] == pytest.approx(
+        report["tuned"]["gain"]
+    )
+
+
 def test_the_registry_refuses_what_it_cannot_run():
     with pytest.raises(ValueError, match="already registered"):
         jp.register("posture", jp.Method(planar=straighten))
@@ -144,4 +157,34 @@ def test_the_registry_refuses_what_it_cannot_run():
     planar_only = jp.Method(planar=straighten)
     with pytest.raises(ValueError, match="no z function for 3-D arms"):
         planar_only.z_function(3)
-    assert dataclasses.is_dataclass(Straighten()) and math.isclose(Straighten().gain, 0.05)
+    with pytest.raises(ValueError, match=r"Method.bounds\['gain'\]: expected finite low < high"):
+        jp.Method(planar=straighten, settings=Straighten(), bounds={"gain": (1.0, math.inf)})
+    with pytest.raises(ValueError, match="'gian' is not a traced setting"):
+        jp.Method(planar=straighten, settings=Straighten(), bounds={"gian": (0.0, 1.0)})
+
+    @pytree_dataclass
+    class Clashing:
+        safe_distance: float = 0.5
+
+    with pytest.raises(ValueError, match="already name controller parameters"):
+        jp.Method(planar=straighten, settings=Clashing())
+    with pytest.raises(TypeError, match="needs DamperSettings"):
+        damper_settings(jp.methods.default_params("straighten"))
+
+
+def test_a_method_registered_anew_under_an_old_name_runs_anew(registered, tmp_path):
+    """The package's compiled programs are keyed by the Method, not its name."""
+    scenario = config.load(_file(tmp_path, method="straighten", gain=0.005))  # below the joint-step bound
+    scene, params = config.build_scene(scenario), config.build_params(scenario)
+    before, _ = batch.batch_rollout(
+        jax.tree.map(lambda x: x[None], scene), params, scene_axes=0, params_axes=None, method="straighten"
+    )
+    doubled = jp.Method(planar=lambda *a: 2.0 * straighten(*a), settings=Straighten(), bounds=registered.bounds)
+    jp.register("straighten", doubled, replace_existing=True)
+    try:
+        after, _ = batch.batch_rollout(
+            jax.tree.map(lambda x: x[None], scene), params, scene_axes=0, params_axes=None, method="straighten"
+        )
+    finally:
+        jp.register("straighten", registered, replace_existing=True)
+    assert abs(float(after.max_joint_speed[0]) - float(before.max_joint_speed[0])) > 1e-4

@@ -56,3 +56,10 @@ def test_quickstart_is_two_commands_and_ci_runs_them():
     assert len(block) == 2 and "jaxposture run" in block[0]
     ci = (ROOT / ".ci" / "run").read_text()
     assert 'pip install --quiet -e ".[test]"' in ci and block[1].strip() in ci
+
+
+def test_the_readme_is_a_front_page():
+    """At most 200 lines; the long material lives in docs/, and every docs page is linked from it."""
+    assert len(README.splitlines()) <= 200
+    for page in sorted((ROOT / "docs").glob("*.md")):
+        assert f"docs/{page.name}" in README, page.name

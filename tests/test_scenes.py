@@ -24,11 +24,11 @@ def test_posture_is_collision_free_and_pseudoinverse_collides(name):
     assert scenario.controller["method"] == "posture"
     # The command line's own jitted rollout, called as `jaxposture run` calls it: test_cli.py's
     # runs of the same file reuse these two programs.
-    summary, _ = episode.jitted_rollout(scene, params, method="posture")
+    summary, _ = episode.jitted_rollout(scene, params, method=jp.METHODS["posture"])
     assert int(summary.first_contact_step) == -1
     assert float(summary.min_clearance) > 0
     assert float(summary.max_tracking_error) <= 1e-3 * scenario.reach
-    plain, _ = episode.jitted_rollout(scene, params, method="pseudoinverse")
+    plain, _ = episode.jitted_rollout(scene, params, method=jp.METHODS["pseudoinverse"])
     assert int(plain.first_contact_step) >= 0
     assert float(plain.min_clearance) < 0
 

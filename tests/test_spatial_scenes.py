@@ -43,7 +43,7 @@ def episodes():
         scene, params = config.build_scene(scenario), config.build_params(scenario)
         out[path.stem] = (
             scenario,
-            {m: episode.jitted_rollout(scene, params, method=m) for m in ("posture", "pseudoinverse")},
+            {m: episode.jitted_rollout(scene, params, method=jp.METHODS[m]) for m in ("posture", "pseudoinverse")},
         )
     return out
 
@@ -102,7 +102,7 @@ def test_beyond_reach_targets_are_flagged_in_3d(episodes):
     scenario, _ = episodes["spatial_dynamic"]
     scene, params = config.build_scene(scenario), config.build_params(scenario)
     far = scene.targets.at[200:].set(jnp.asarray(scenario.base + [0.0, 0.0, 2 * scenario.reach], jnp.float32))
-    summary, _ = episode.jitted_rollout(dataclasses.replace(scene, targets=far), params, method="posture")
+    summary, _ = episode.jitted_rollout(dataclasses.replace(scene, targets=far), params, method=jp.METHODS["posture"])
     assert int(summary.first_unreachable_step) == 200
 
 

@@ -6,7 +6,7 @@ import argparse
 import json
 from pathlib import Path
 
-from .. import compare, methods, plotting
+from .. import compare, methods
 from ..episode import simulate
 from ..scenarios import ConfigError
 from ..scenarios import families as suite
@@ -16,6 +16,8 @@ from .files import write_atomically
 
 def _defeat_figures(folder: Path, lost: dict, seed: int, links: int, steps: int) -> None:
     """For each family, one scene where the paper's method loses, drawn under it and the winner."""
+    from .. import plotting
+
     for family, case in lost.items():
         if case is None:
             continue
@@ -59,6 +61,8 @@ def command(args: argparse.Namespace) -> int:
         (folder / "compare.json").write_text(json.dumps({"rows": rows, "posture_defeated": lost}, indent=1) + "\n")
         if args.no_figures:
             return
+        from .. import plotting
+
         plotting.plot_compare(
             folder / "compare.png",
             rows,

@@ -7,15 +7,16 @@ import json
 from pathlib import Path
 from typing import Any, Callable
 
-import jax
-import jax.numpy as jnp
-
-from .. import plotting, scenarios
+from .. import scenarios
 from ..scenarios import ConfigError, Scenario, stack_scenes
 from ..scenarios import families as suite
-from ..tune import Weights, evaluate, file_values, optimizer, truncate, tune
 from .common import progress
 from .files import write_atomically
+
+
+def _like(scenario: Scenario, others: list[Scenario]) -> list[Scenario]:
+    """``others`` with ``scenario``'s [controller] table (its method and settings included)."""
+    return [s.with_controller(**scenario.controller) for s in others]
 
 
 def run_tune(
@@ -29,14 +30,21 @@ def run_tune(
     optimizer_name: str = "adam",
     train_steps: int | None = None,
     seed: int = 0,
-    weights: Weights = Weights(),
-    dtype=jnp.float32,
+    weights=None,
+    dtype=None,
     progress: Callable[[str], None] = lambda message: None,
 ) -> dict[str, Any]:
     """Tune on ``scenario`` (or on ``scenes`` random scenes of ``family``, 75/25 train/test split),
     write ``out``/tuned.toml, history.json and loss.png, and return the held-out comparison.
     ``dtype`` is that of the whole computation (float64 needs ``jax_enable_x64``).
     """
+    import jax.numpy as jnp
+
+    from .. import plotting
+    from ..tune import Weights, evaluate, file_values, optimizer, truncate, tune  # optax: loaded only to tune
+
+    weights = Weights() if weights is None else weights
+    dtype = jnp.float32 if dtype is None else dtype
     if iterations < 0:
         raise ConfigError(f"--iterations: must be ≥ 0, got {iterations}")
     method = scenario.controller["method"]
@@ -51,20 +59,14 @@ def run_tune(
             )
         if scenes < 2:
             raise ConfigError(f"--scenes: need at least 2 (train and test), got {scenes}")
-        pool = [
-            s.with_controller(**{k: v for k, v in scenario.controller.items() if k != "method"})
-            for s in suite.make_family(family, scenes, seed=seed, num_links=n, steps=short)
-        ]
+        pool = _like(scenario, suite.make_family(family, scenes, seed=seed, num_links=n, steps=short))
         split = max(1, min(scenes - 1, round(0.75 * scenes)))
         train, test = pool[:split], pool[split:]
         held_out = f"{len(test)} held-out {family} scenes (seeds {seed + split}…{seed + scenes - 1}, {short} steps)"
     else:
         check = families[0]  # clutter or clutter3d
         train = [scenario]
-        test = [
-            s.with_controller(**{k: v for k, v in scenario.controller.items() if k != "method"})
-            for s in suite.make_family(check, 4, seed=1000 + seed, num_links=n, steps=short)
-        ]
+        test = _like(scenario, suite.make_family(check, 4, seed=1000 + seed, num_links=n, steps=short))
         held_out = f"{len(test)} held-out {check} scenes (seeds {1000 + seed}…{1003 + seed}, {short} steps, {n} links)"
     base = scenarios.build_params(scenario, dtype)
     batch = truncate(stack_scenes(train, base.safe_distance.dtype), train_steps)
@@ -120,6 +122,9 @@ def run_tune(
 
 
 def command(args: argparse.Namespace) -> int:
+    import jax
+    import jax.numpy as jnp
+
     # float64: a whole episode's float32 gradient is mostly rounding (docs/tuning.md).
     jax.config.update("jax_enable_x64", True)
     scenario = scenarios.load(args.config)

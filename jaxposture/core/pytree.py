@@ -10,6 +10,7 @@ import dataclasses
 from typing import Any, TypeVar
 
 import jax
+import jax.numpy as jnp
 
 T = TypeVar("T")
 
@@ -28,3 +29,15 @@ def pytree_dataclass(cls: type[T]) -> type[T]:
 def replace(obj: T, **changes: Any) -> T:
     """A copy of a pytree dataclass with some fields changed."""
     return dataclasses.replace(obj, **changes)
+
+
+def traced_fields(obj: Any) -> tuple[str, ...]:
+    """The names of a pytree dataclass's traced fields (its leaves), in order; () for None."""
+    if obj is None:
+        return ()
+    return tuple(f.name for f in dataclasses.fields(obj) if not f.metadata.get("static"))
+
+
+def stack(trees: list) -> Any:
+    """Stack pytrees of equal structure and shapes along a new leading batch axis."""
+    return jax.tree.map(lambda *xs: jnp.stack(xs), *trees)

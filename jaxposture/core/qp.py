@@ -60,6 +60,16 @@ class DamperSettings:
     iterations: int = static_field(default=20)
 
 
+def damper_settings(params: ControllerParams, settings: DamperSettings | None = None) -> DamperSettings:
+    """The settings given, else those in ``params``, else the defaults; refuses another method's."""
+    chosen = params.settings if settings is None else settings
+    if chosen is None:
+        return DamperSettings()
+    if not isinstance(chosen, DamperSettings):
+        raise TypeError(f"the velocity damper needs DamperSettings, got {type(chosen).__name__}")
+    return chosen
+
+
 def solve_qp(
     P: jax.Array,
     q: jax.Array,
@@ -69,8 +79,8 @@ def solve_qp(
     box_lower: jax.Array,
     box_upper: jax.Array,
     penalty: jax.Array | None = None,
-    iterations: int = 20,
-    rho: jax.Array | float = 1.0,
+    iterations: int = DamperSettings.iterations,
+    rho: jax.Array | float = DamperSettings.rho,
 ) -> jax.Array:
     """x: (n,) ≈ argmin ½xᵀPx + qᵀx + Σ_i penalty_i dist(a_iᵀx, [lower_i, upper_i]) in the box.
 

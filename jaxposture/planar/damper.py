@@ -11,7 +11,7 @@ import jax.numpy as jnp
 
 from ..core.linalg import null_space_part
 from ..core.params import ControllerParams
-from ..core.qp import DamperSettings, assemble_qp, damper_bounds, solve_damper_qp
+from ..core.qp import DamperSettings, assemble_qp, damper_bounds, damper_settings, solve_damper_qp
 from .geometry import edge_rows, escape_terms
 from .kinematics import PlanarArm, jacobian, joint_positions
 
@@ -35,7 +35,7 @@ def damper_rows(
     the bound is negative (the link must back away). Pairs at d ≥ d_s, or with an inactive
     polygon, have a zero row and bound +inf.
     """
-    settings = _settings(params, settings)
+    settings = damper_settings(params, settings)
     n = theta.shape[0]
     H = joint_positions(arm, theta)
     per_polygon = jax.vmap(escape_terms, in_axes=(None, None, 0, 1))
@@ -65,7 +65,7 @@ def damper_qp(
 ) -> tuple[jax.Array, ...]:
     """The step's QP as :func:`~jaxposture.core.qp.solve_qp` arguments (P, q, A, lower, upper,
     box_lower, box_upper, penalty): :func:`damper_rows` put together by :func:`~jaxposture.core.qp.assemble_qp`."""
-    settings = _settings(params, settings)
+    settings = damper_settings(params, settings)
     rows, upper = damper_rows(arm, theta, vertices, active, params, settings)
     return assemble_qp(
         rows, upper, jacobian(arm, theta), theta, arm.joint_limits, end_effector_motion, params, settings
@@ -82,18 +82,10 @@ def velocity_damper_step(
     settings: DamperSettings | None = None,
 ) -> jax.Array:
     """Δθ_qp: (n,) the QP's joint step [rad] (:func:`~jaxposture.core.qp.solve_damper_qp`)."""
-    settings = _settings(params, settings)
+    settings = damper_settings(params, settings)
     rows, upper = damper_rows(arm, theta, vertices, active, params, settings)
-    return solve_damper_qp(
-        rows, upper, jacobian(arm, theta), theta, arm.joint_limits, end_effector_motion, params, settings
-    )
-
-
-def _settings(params: ControllerParams, settings: DamperSettings | None) -> DamperSettings:
-    """The settings given, else those in ``params``, else the defaults."""
-    if settings is not None:
-        return settings
-    return DamperSettings() if params.settings is None else params.settings
+    J = jacobian(arm, theta)
+    return solve_damper_qp(rows, upper, J, theta, arm.joint_limits, end_effector_motion, params, settings)
 
 
 def velocity_damper_velocity(
@@ -103,13 +95,13 @@ def velocity_damper_velocity(
     active: jax.Array,
     end_effector_motion: jax.Array,
     params: ControllerParams,
+    settings: DamperSettings | None = None,
 ) -> jax.Array:
     """z: (n,) the null-space velocity that makes Eq. 3 take the velocity-damper QP's step [rad/step].
 
-    The QP's step (:func:`jaxposture.core.qp.solve_damper_qp` on :func:`damper_rows`, with the
-    :class:`~jaxposture.core.qp.DamperSettings` in ``params.settings``, defaults when None)
-    through :func:`~jaxposture.core.linalg.null_space_part`: Eq. 3 reproduces it whenever the QP
-    tracks and its step is within the box.
+    The QP's step (:func:`velocity_damper_step`; ``settings`` None takes those in ``params``, else
+    the defaults) through :func:`~jaxposture.core.linalg.null_space_part`: Eq. 3 reproduces it
+    whenever the QP tracks and its step is within the box.
     """
-    step = velocity_damper_step(arm, theta, vertices, active, end_effector_motion, params)
+    step = velocity_damper_step(arm, theta, vertices, active, end_effector_motion, params, settings)
     return null_space_part(jacobian(arm, theta), step, end_effector_motion, params)

@@ -335,12 +335,9 @@ def edge_rows(vertices: Array) -> tuple[Array, ...]:
     """What the polygons alone give :func:`_contact`, for polygons (P, V, 2): six (V, P) arrays,
     edge-major: edge e_i = v_{i+1} - v_i (x, y), |e_i|², 1 / |e_i|², outward unit normal (x, y).
 
-    For callers that ``vmap`` a distance over the P polygons (``in_axes=1``). Computed per polygon
-    inside the vmap, each of the V terms that ends in a division or square root is a kernel of its
-    own (XLA does not copy those into their several users); here one (V, P) array is one kernel,
-    edge-major so that the row of an edge is contiguous. The same operations in the same order as
-    :func:`_contact`'s own: the same values but for rounding where XLA contracts a multiply-add
-    differently once a row comes from another kernel (an ulp or so, tests/test_speed_paths.py).
+    For callers that ``vmap`` a distance over the P polygons (``in_axes=1``): made once, each
+    term is one kernel instead of one per vertex. The same values as :func:`_contact`'s own, to
+    an ulp (tests/test_speed_paths.py).
     """
     assert vertices.ndim == 3 and vertices.shape[1] >= 3 and vertices.shape[2] == 2, (
         f"vertices must have shape (P, V >= 3, 2), got {vertices.shape}"

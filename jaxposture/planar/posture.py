@@ -51,6 +51,8 @@ def scaled_gradient(orientation: jax.Array, lever: jax.Array, normal: jax.Array)
 
     With h = A - (s/l) R(θ̃)L, d(d²)/dθ̃ = 2 (h-k)·∂h/∂θ̃ = -2 (s/l) d (O × n̂), so the
     normalised derivative is -2 (s/l) (Ô × n̂), in [-2, 2] and free of any division by d.
+    :func:`escape_angles` evaluates this expression from the geometry's sine (faster; the tests
+    check that the two agree and that this equals autodiff of Eq. 19).
 
     Args:
       orientation: (2,) O_i, the link vector (proximal to distal joint).
@@ -92,12 +94,9 @@ def escape_angles(
     # of falling again, so a link inside an obstacle keeps escaping at the full rate.
     closeness = 1.0 - (jnp.maximum(d, 0.0) / safe_distance) ** 2
     near = (d < safe_distance) & active
-    # Eq. (18) as in scaled_gradient, -2 (s/l)(Ô × n̂), with s/l = lever (h = A - lever O_i)
-    # and Ô × n̂ = sine_num / sine_den, times Eq. (20)'s factor. The division comes last, per
-    # pair (`near` picks a non-zero denominator), for speed on CPU: XLA does not duplicate a
-    # division into its consumers, so the angles are materialised once and the distance
-    # computation for all pairs fuses into that one kernel, instead of being recomputed in each
-    # of compromise's two reductions.
+    # Eq. (18) as scaled_gradient writes it, -2 (s/l)(Ô × n̂) with s/l = lever and
+    # Ô × n̂ = sine_num / sine_den, times Eq. (20)'s factor; the division last, so that XLA
+    # computes the angles once rather than in each of compromise's two reductions.
     rate = -2.0 * lever * sine_num * closeness * rotation_step
     angles = jnp.where(near, rate, 0.0) / jnp.where(near, sine_den, 1.0)
     return angles, jnp.where(active, d, jnp.inf)

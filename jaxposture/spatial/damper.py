@@ -11,16 +11,9 @@ import jax.numpy as jnp
 
 from ..core.linalg import null_space_part
 from ..core.params import ControllerParams
-from ..core.qp import DamperSettings, damper_bounds, solve_damper_qp
+from ..core.qp import DamperSettings, assemble_qp, damper_bounds, damper_settings, solve_damper_qp
 from .baselines import normal_rates, pair_terms
 from .kinematics import SpatialArm, jacobian
-
-
-def _settings(params: ControllerParams, settings: DamperSettings | None) -> DamperSettings:
-    """The settings given, else those in ``params``, else the defaults."""
-    if settings is not None:
-        return settings
-    return DamperSettings() if params.settings is None else params.settings
 
 
 def damper_rows(
@@ -33,12 +26,47 @@ def damper_rows(
 ) -> tuple[jax.Array, jax.Array]:
     """The velocity dampers of :func:`jaxposture.planar.damper.damper_rows` for a spatial arm:
     (A: (n·P, 2n), upper: (n·P,)), with A Δθ.reshape(-1) ≤ upper."""
-    settings = _settings(params, settings)
+    settings = damper_settings(params, settings)
     n = theta.shape[0]
     H, d, h, normal = pair_terms(arm, theta, obstacles, active)
     near = d < params.safe_distance  # inf (padding) is never near
     rows = -jnp.where(near[:, :, None, None], normal_rates(theta, H, h, normal), 0.0)
     return rows.reshape(-1, 2 * n), damper_bounds(d, near, params, settings.stop_fraction).reshape(-1)
+
+
+def damper_qp(
+    arm: SpatialArm,
+    theta: jax.Array,
+    obstacles,
+    active: jax.Array,
+    end_effector_motion: jax.Array,
+    params: ControllerParams,
+    settings: DamperSettings | None = None,
+) -> tuple[jax.Array, ...]:
+    """The step's QP (as :func:`jaxposture.planar.damper.damper_qp`) on the 2n flattened angles."""
+    settings = damper_settings(params, settings)
+    rows, upper = damper_rows(arm, theta, obstacles, active, params, settings)
+    limits = None if arm.joint_limits is None else arm.joint_limits.reshape(-1, 2)
+    J = jacobian(arm, theta)
+    return assemble_qp(rows, upper, J, theta.reshape(-1), limits, end_effector_motion, params, settings)
+
+
+def velocity_damper_step(
+    arm: SpatialArm,
+    theta: jax.Array,
+    obstacles,
+    active: jax.Array,
+    end_effector_motion: jax.Array,
+    params: ControllerParams,
+    settings: DamperSettings | None = None,
+) -> jax.Array:
+    """Δθ_qp: (n, 2) the QP's joint step [rad] (:func:`~jaxposture.core.qp.solve_damper_qp`)."""
+    settings = damper_settings(params, settings)
+    rows, upper = damper_rows(arm, theta, obstacles, active, params, settings)
+    limits = None if arm.joint_limits is None else arm.joint_limits.reshape(-1, 2)
+    J = jacobian(arm, theta)
+    step = solve_damper_qp(rows, upper, J, theta.reshape(-1), limits, end_effector_motion, params, settings)
+    return step.reshape(theta.shape)
 
 
 def velocity_damper_velocity(
@@ -51,11 +79,6 @@ def velocity_damper_velocity(
     settings: DamperSettings | None = None,
 ) -> jax.Array:
     """z: (n, 2) for which Eq. 3 takes the velocity-damper QP's step (as
-    :func:`jaxposture.planar.damper.velocity_damper_velocity`) [rad/step]; ``settings`` None
-    takes those in ``params``, else the defaults."""
-    settings = _settings(params, settings)
-    rows, upper = damper_rows(arm, theta, obstacles, active, params, settings)
-    J = jacobian(arm, theta)
-    limits = None if arm.joint_limits is None else arm.joint_limits.reshape(-1, 2)
-    step = solve_damper_qp(rows, upper, J, theta.reshape(-1), limits, end_effector_motion, params, settings)
-    return null_space_part(J, step, end_effector_motion, params).reshape(theta.shape)
+    :func:`jaxposture.planar.damper.velocity_damper_velocity`) [rad/step]."""
+    step = velocity_damper_step(arm, theta, obstacles, active, end_effector_motion, params, settings)
+    return null_space_part(jacobian(arm, theta), step.reshape(-1), end_effector_motion, params).reshape(theta.shape)

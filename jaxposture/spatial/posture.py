@@ -25,7 +25,7 @@ from typing import Any, Callable
 import jax
 import jax.numpy as jnp
 
-from ..core.numerics import safe_norm, safe_normalize, wrap_angle
+from ..core.numerics import safe_norm, safe_normalize, safe_sqrt, wrap_angle
 from ..core.params import ControllerParams
 from .geometry import escape_terms
 from .kinematics import SpatialArm, direction, frames, joint_angles
@@ -153,8 +153,7 @@ def _elbow(
     # Circle radius, shrunk by 64ε l_1² under the root: at (near) full stretch, rounding in r
     # would otherwise bend the base links by ~√ε in an arbitrary plane (sqrt amplifies it).
     spread_sq = l1**2 - along**2 - 64.0 * jnp.finfo(D.dtype).eps * l1**2
-    positive = spread_sq > 0
-    spread = jnp.where(positive, jnp.sqrt(jnp.where(positive, spread_sq, 1.0)), 0.0)  # double where
+    spread = safe_sqrt(spread_sq)
     centre = base + along * unit
     weight = jnp.sqrt(jnp.finfo(D.dtype).eps) * l1
     offset = (elbow - centre) + weight * reference

@@ -14,7 +14,7 @@ import jax
 import jax.numpy as jnp
 
 from . import arms, methods
-from .core.linalg import resolve_rates
+from .core.linalg import rate_terms
 from .core.params import ControllerParams
 
 
@@ -25,11 +25,13 @@ class StepInfo(NamedTuple):
       z: the null-space velocity z before the gain, shaped like theta [rad/step].
       joint_step: the joint step Δθ taken, shaped like theta [rad].
       end_effector_motion: (d,) ẋ_e commanded this step [length].
+      null_space_share: () s, the share of the null-space motion the joint-step bound left (1: all) [1].
     """
 
     z: jax.Array
     joint_step: jax.Array
     end_effector_motion: jax.Array
+    null_space_share: jax.Array
 
 
 def posture_step(
@@ -63,10 +65,11 @@ def posture_step(
     x_e = arms.end_effector(arm, theta)
     motion = (next_target - target) + params.tracking_gain * (target - x_e)
     z = z_fn(arm, theta, obstacles, active, motion, params)
-    step = resolve_rates(arms.jacobian(arm, theta), motion, z.reshape(-1), params).reshape(theta.shape)
+    track, null, share = rate_terms(arms.jacobian(arm, theta), motion, z.reshape(-1), params)
+    step = (track + share * null).reshape(theta.shape)  # Eq. 3, as resolve_rates
     if arm.joint_limits is not None:
         # No joint ever leaves its range: the step is cut at the limit (the end-effector then
         # lags, and the closed loop recovers it once the posture allows).
         limits = arm.joint_limits
         step = jnp.clip(theta + step, limits[..., 0], limits[..., 1]) - theta
-    return theta + step, StepInfo(z=z, joint_step=step, end_effector_motion=motion)
+    return theta + step, StepInfo(z=z, joint_step=step, end_effector_motion=motion, null_space_share=share)

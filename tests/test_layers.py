@@ -20,7 +20,7 @@ LAYERS = [
     ["arms", "scene"],
     ["methods"],
     ["step"],
-    ["rollout"],
+    ["rollout", "diagnosis"],
     ["batch"],
     ["scenarios"],
     ["sweep", "tune", "compare", "bench", "episode"],

@@ -54,6 +54,15 @@ def resolve_rates(J: jax.Array, end_effector_motion: jax.Array, z: jax.Array, pa
     within the bound (task priority: tracking first); if tracking alone exceeds it, the tracking
     part is scaled down as a whole, keeping its direction.
     """
+    track, null, share = rate_terms(J, end_effector_motion, z, params)
+    return track + share * null
+
+
+def rate_terms(
+    J: jax.Array, end_effector_motion: jax.Array, z: jax.Array, params: ControllerParams
+) -> tuple[jax.Array, jax.Array, jax.Array]:
+    """The parts of :func:`resolve_rates`' step: the tracking part (n,), the null-space part
+    k_z (I - J⁺J) z (n,) and the share s () of it that the joint-step bound leaves."""
     J_pinv = pseudoinverse(J, params.damping, params.singular_threshold)
     bound = params.max_joint_step
     track = J_pinv @ end_effector_motion
@@ -65,7 +74,7 @@ def resolve_rates(J: jax.Array, end_effector_motion: jax.Array, z: jax.Array, pa
     moving = jnp.abs(null) > 0
     room = (bound - jnp.sign(null) * track) / jnp.where(moving, jnp.abs(null), 1.0)
     share = jnp.clip(jnp.min(jnp.where(moving, room, 1.0)), 0.0, 1.0)
-    return track + share * null
+    return track, null, share
 
 
 def null_space_part(

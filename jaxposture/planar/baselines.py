@@ -17,16 +17,9 @@ import jax.numpy as jnp
 
 from ..core.linalg import escape_in_null_space
 from ..core.params import ControllerParams
-from .geometry import escape_terms, signed_distance
-from .kinematics import PlanarArm, jacobian, joint_positions
-
-
-def _link_distances(arm: PlanarArm, theta: jax.Array, vertices: jax.Array, active: jax.Array) -> jax.Array:
-    """(n, P) signed clearance of every link (a capsule) from every polygon; inf for padding."""
-    H = joint_positions(arm, theta)
-    per_polygon = jax.vmap(signed_distance, in_axes=(None, None, 0))
-    d = jax.vmap(per_polygon, in_axes=(0, 0, None))(H[:-1], H[1:], vertices) - arm.radius
-    return jnp.where(active[None, :], d, jnp.inf)
+from .geometry import escape_terms
+from .kinematics import jacobian, joint_positions
+from .obstacles import pair_clearances
 
 
 def potential_field_velocity(arm, theta, vertices, active, end_effector_motion, params: ControllerParams):
@@ -38,7 +31,7 @@ def potential_field_velocity(arm, theta, vertices, active, end_effector_motion, 
     del end_effector_motion
 
     def potential(th):
-        d = _link_distances(arm, th, vertices, active)
+        d = pair_clearances(arm, th, vertices, active)
         near = d < params.safe_distance
         held = jnp.maximum(jnp.where(near, d, params.safe_distance), 0.05 * params.safe_distance)
         return jnp.sum(jnp.where(near, 0.5 * (params.safe_distance / held - 1.0) ** 2, 0.0))

@@ -50,3 +50,11 @@ def clearance(arm: PlanarArm, theta: jax.Array, vertices: jax.Array, active: jax
     per_link = jax.vmap(per_polygon, in_axes=(0, 0, None))
     d = per_link(H[:-1], H[1:], vertices)  # (n, P)
     return jnp.min(jnp.where(active[None, :], d, jnp.inf)) - arm.radius
+
+
+def pair_clearances(arm: PlanarArm, theta: jax.Array, vertices: jax.Array, active: jax.Array) -> jax.Array:
+    """(n, P) signed clearance of every link (a capsule) from every polygon; inf for padding."""
+    H = joint_positions(arm, theta)
+    per_polygon = jax.vmap(signed_distance, in_axes=(None, None, 0))
+    d = jax.vmap(per_polygon, in_axes=(0, 0, None))(H[:-1], H[1:], vertices) - arm.radius
+    return jnp.where(active[None, :], d, jnp.inf)

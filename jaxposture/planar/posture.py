@@ -11,6 +11,8 @@ about its distal end A = H_{i+1} + ẋ_{i+1} by Δθ̃_i (Eqs. 18–22).
 
 from __future__ import annotations
 
+from typing import NamedTuple
+
 import jax
 import jax.numpy as jnp
 
@@ -130,6 +132,21 @@ def _two_link_angles(
     return phi1, phi2
 
 
+class BackwardPass(NamedTuple):
+    """What the backward pass found, per link (entries for links 1, 2: 0 rotation extremes, inf d).
+
+    Attributes:
+      rotations: (n,) δφ_i = φ_i^d - φ_i [rad].  closest: (n,) the smallest d_ij of each translated link.
+      strongest_positive: (n,) the largest positive Δθ̃_ij (Eq. 20), 0 where none [rad].
+      strongest_negative: (n,) the most negative one, 0 where none; Eq. 21 adds the two [rad].
+    """
+
+    rotations: jax.Array
+    closest: jax.Array
+    strongest_positive: jax.Array
+    strongest_negative: jax.Array
+
+
 def desired_rotations(
     arm: PlanarArm,
     theta: jax.Array,
@@ -149,6 +166,19 @@ def desired_rotations(
     Returns:
       (n,) rotations δφ [rad], and (n,) the smallest d_ij of each translated link (inf for links 1, 2).
     """
+    result = backward_pass(arm, theta, vertices, active, end_effector_motion, params)
+    return result.rotations, result.closest
+
+
+def backward_pass(
+    arm: PlanarArm,
+    theta: jax.Array,
+    vertices: jax.Array,
+    active: jax.Array,
+    end_effector_motion: jax.Array,
+    params: ControllerParams,
+) -> BackwardPass:
+    """:func:`desired_rotations` with the escape angles that Eq. 21 compromised between, per link."""
     n = arm.num_links
     H = joint_positions(arm, theta)
     O = link_vectors(arm, theta)
@@ -174,9 +204,10 @@ def desired_rotations(
         rotation = jnp.clip(rotation, joint + next_rotation - high, joint + next_rotation - low)
         desired = _rotate(orientation, rotation)  # Eq. (22)
         motion = motion + (orientation - desired)  # Eqs. (4), (6): ẋ_i = ẋ_{i+1} + r_i
-        return (motion, rotation), (rotation, jnp.min(d))
+        extremes = (jnp.max(jnp.where(angles > 0, angles, 0.0)), jnp.min(jnp.where(angles < 0, angles, 0.0)))
+        return (motion, rotation), (rotation, jnp.min(d), *extremes)
 
-    (motion3, _), (rotations, closest) = jax.lax.scan(
+    (motion3, _), (rotations, closest, positive, negative) = jax.lax.scan(
         backward,
         (end_effector_motion, jnp.zeros((), theta.dtype)),
         (H[3:], O[2:], rotation_step[2:], theta_next, lower, upper),
@@ -188,7 +219,13 @@ def desired_rotations(
     phi1, phi2 = _two_link_angles(arm.base, H[2] + motion3, arm.lengths[0], arm.lengths[1], elbow)
     base_rotations = wrap_by_rounding(jnp.stack([phi1, phi2]) - phi[:2])
     closest = jnp.concatenate([jnp.full((2,), jnp.inf, closest.dtype), closest])
-    return jnp.concatenate([base_rotations, rotations]), closest
+    none = jnp.zeros((2,), theta.dtype)
+    return BackwardPass(
+        jnp.concatenate([base_rotations, rotations]),
+        closest,
+        jnp.concatenate([none, positive]),
+        jnp.concatenate([none, negative]),
+    )
 
 
 def posture_velocity(

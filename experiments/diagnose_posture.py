@@ -29,6 +29,7 @@ args = parser.parse_args()
 record = jax.jit(jax.vmap(diagnosis.record, in_axes=(0, None, None)), static_argnums=2)
 failures = []
 counts = {}
+successes = []  # per successful episode: (fold growth over the episode, mean null-space share)
 for family in families.FAMILIES:
     for n in (7, 10, 12):
         scenes = families.make_family(family, args.scenes, seed=0, num_links=n, steps=400)
@@ -41,7 +42,18 @@ for family in families.FAMILIES:
             velocities = np.array([p.velocity for p in scenario.obstacles])
             found = diagnosis.classify(one, velocities, scenario.reach)
             if found is not None:
-                failures.append({"family": family, "links": n, "seed": i, **found, "cause": diagnosis.cause(found)})
+                failures.append(
+                    {
+                        "family": family,
+                        "links": n,
+                        "seed": i,
+                        **found,
+                        "cause": diagnosis.cause(found),
+                    }
+                )
+            else:
+                growth = diagnosis.sign_changes(one.theta[-1]) - diagnosis.sign_changes(one.theta[0])
+                successes.append((growth, float(np.mean(one.share))))
         print(
             f"{family}, {n} links: {sum(f['family'] == family and f['links'] == n for f in failures)} failures "
             f"of {len(scenes)}",
@@ -52,9 +64,9 @@ total = sum(counts.values())
 print(f"\n{len(failures)} failures in {total} episodes ({args.method})\n")
 print(
     "| family | episodes | failures | collision | tracking | links 1–2 first | moving obstacle | "
-    "folded before | budget spent (≥ half the window) | cancelled escapes |"
+    "folded before | mean s before | bound binding before | cancelled escapes |"
 )
-print("|---|---|---|---|---|---|---|---|---|---|")
+print("|---|---|---|---|---|---|---|---|---|---|---|")
 for family in families.FAMILIES:
     mine = [f for f in failures if f["family"] == family]
     episodes = sum(v for (fam, _), v in counts.items() if fam == family)
@@ -63,7 +75,8 @@ for family in families.FAMILIES:
         f"| {family} | {episodes} | {len(mine)} | {len(collisions)} | {len(mine) - len(collisions)} | "
         f"{sum(f['base_link'] for f in collisions)} | {sum(f['moving'] for f in collisions)} | "
         f"{sum(f['folds_before'] > f['folds_start'] for f in collisions)} | "
-        f"{sum(f['saturated'] >= 0.5 for f in collisions)} | {sum(f['cancelled'] for f in collisions)} |"
+        f"{np.mean([f['share_before'] for f in collisions]):.2f} | "
+        f"{np.mean([f['bound_binds'] for f in collisions]):.2f} | {sum(f['cancelled'] for f in collisions)} |"
     )
 causes = Counter(f["cause"] for f in failures)
 print("\n| cause (the first that applies) | failures | share |")
@@ -75,6 +88,13 @@ print("\nfirst link to touch:", ", ".join(f"link {k}: {v}" for k, v in sorted(li
 rates = [f["fold_rate"] for f in failures if f["kind"] == "collision" and f["folds_before"] > f["folds_start"]]
 if rates:
     print(f"folding: sign changes grow by {np.median(rates):.2f} per 100 steps (median over the folded failures)")
+
+folded_ok = sum(g > 0 for g, _ in successes)
+print(f"successes whose arm folded too (more sign changes at step 400 than at 0): {folded_ok} of {len(successes)}")
+print(
+    f"mean null-space share s: {np.mean([f['share_before'] for f in failures]):.2f} in the "
+    f"{diagnosis.WINDOW} steps before a failure, {np.mean([s for _, s in successes]):.2f} over successful episodes"
+)
 
 out = ROOT / "runs" / "diagnosis"
 out.mkdir(parents=True, exist_ok=True)

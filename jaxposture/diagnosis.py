@@ -85,7 +85,7 @@ def record(scene: Scene, params: ControllerParams, method="posture") -> Record:
 
 # How a failure is read (host-side, one episode).
 WINDOW = 30  # steps before the failure that "before contact" looks at
-SATURATED = 1e-3  # a share below this: the bound left the null space (next to) nothing
+SPENT = 0.5  # a mean share below this before the failure: the budget went to tracking first
 CANCELLED = 0.25  # |pos + neg| below this fraction of the larger: two escapes cancelled
 TRACKING_BOUND = 1e-3  # of the arm's length: the tracking test of success
 
@@ -108,8 +108,9 @@ def classify(rec, velocities: np.ndarray, reach: float) -> dict | None:
     first step beyond the tracking bound), ``link`` (1-based link that touches first, None for
     tracking), ``base_link`` (link 1 or 2), ``moving`` (the polygon it touches moves),
     ``folds_start`` / ``folds_before`` (sign changes of the relative angles at step 0 and at the
-    failure), ``fold_rate`` (their growth per 100 steps), ``saturated`` (share of the
-    :data:`WINDOW` steps before it with s < :data:`SATURATED`), ``cancelled`` (Eq. 21 cancelled
+    failure), ``fold_rate`` (their growth per 100 steps), ``share_before`` (the mean null-space
+    share s over the :data:`WINDOW` steps before it), ``bound_binds`` (the fraction of those steps
+    with s < 1), ``cancelled`` (Eq. 21 cancelled
     two opposite escapes of the touching link in one of those steps).
     """
     contact = np.nonzero(np.min(rec.clearance, axis=(1, 2)) <= 0)[0]
@@ -137,12 +138,13 @@ def classify(rec, velocities: np.ndarray, reach: float) -> dict | None:
         "folds_start": folds_start,
         "folds_before": folds_before,
         "fold_rate": 100.0 * (folds_before - folds_start) / max(step, 1),
-        "saturated": float(np.mean(rec.share[window] < SATURATED)),
+        "share_before": float(np.mean(rec.share[window])),
+        "bound_binds": float(np.mean(rec.share[window] < 1.0)),
         "cancelled": cancelled,
     }
 
 
-CAUSES = ("base links", "moving obstacle", "cancelled escapes", "folding", "budget spent", "tracking", "other")
+CAUSES = ("tracking", "base links", "moving obstacle", "cancelled escapes", "budget spent", "folding", "other")
 
 
 def cause(failure: dict) -> str:
@@ -155,8 +157,8 @@ def cause(failure: dict) -> str:
         return "moving obstacle"
     if failure["cancelled"]:
         return "cancelled escapes"
+    if failure["share_before"] < SPENT:
+        return "budget spent"
     if failure["folds_before"] > failure["folds_start"]:
         return "folding"
-    if failure["saturated"] >= 0.5:
-        return "budget spent"
     return "other"

@@ -81,8 +81,12 @@ def test_folding_and_its_rate():
 def test_a_spent_budget():
     rec = _record(contact=(40, 4, 0))
     rec.share[20:40] = 0.0  # 20 of the 30 steps before contact
+    rec.theta[40] = [0.5, -0.3, 0.3, -0.3, 0.3, -0.3]  # folded too: the spent budget is read first
     found = diagnosis.classify(rec, STATIC, reach=10.0)
-    assert found["saturated"] == pytest.approx(20 / 30) and diagnosis.cause(found) == "budget spent"
+    assert found["share_before"] == pytest.approx(10 / 30) and found["bound_binds"] == pytest.approx(20 / 30)
+    assert diagnosis.cause(found) == "budget spent"
+    rec.share[20:40] = 0.8  # the bound binds, but leaves most of the null-space motion
+    assert diagnosis.cause(diagnosis.classify(rec, STATIC, reach=10.0)) == "folding"
 
 
 def test_tracking_lost_without_contact():

@@ -162,3 +162,29 @@ def test_gradients_are_finite_at_contact_at_ds_and_straight():
         assert all(np.all(np.isfinite(x)) for x in jax.tree.leaves(g_params)), offset
     g, _ = _loss_grad(arm, jnp.zeros(5), poly[None], motion, params)  # a straight arm
     assert np.all(np.isfinite(g))
+
+
+def test_avoidance_first_is_the_papers_z_where_the_budget_does_not_bind():
+    """With room in the joint-step bound both shares are 1 and the split adds back to Eq. 14's z;
+    with a tight bound it keeps the escapes whole where the paper's z is cut as a whole."""
+    from jaxposture.planar.posture import avoidance_first_velocity, posture_velocity
+
+    arm = jp.PlanarArm(lengths=jnp.array([2.0, 1.5, 1.2, 1.0, 0.8]), base=jnp.zeros(2))
+    theta = jnp.radians(jnp.array([40.0, -20.0, -15.0, -10.0, -5.0]))
+    H = jp.joint_positions(arm, theta)
+    centre = (H[3] + H[4]) / 2 + jnp.array([0.0, 0.45])  # a square just above link 4
+    square = (centre[None, :] + 0.2 * jnp.array([[-1.0, -1.0], [1.0, -1.0], [1.0, 1.0], [-1.0, 1.0]]))[None]
+    active, motion = jnp.array([True]), jnp.array([0.01, -0.01])
+    both = jax.jit(
+        lambda p: (
+            posture_velocity(arm, theta, square, active, motion, p),
+            avoidance_first_velocity(arm, theta, square, active, motion, p),
+        )
+    )
+    loose = jp.controller_params(jnp.float64, max_joint_step=1.0)
+    paper, first = both(loose)
+    assert np.max(np.abs(paper)) > 1e-3  # the square is within d_s: there is an escape
+    np.testing.assert_allclose(first, paper, atol=1e-12)
+    tight = jp.controller_params(jnp.float64, max_joint_step=1e-3)
+    paper, first = map(np.asarray, both(tight))
+    assert np.all(np.isfinite(first)) and not np.allclose(first, paper)

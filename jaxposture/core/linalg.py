@@ -70,11 +70,15 @@ def rate_terms(
     track = track * jnp.minimum(1.0, bound / jnp.where(largest > 0, largest, 1.0))
     z = params.null_space_gain * z
     null = z - J_pinv @ (J @ z)
-    # Per joint, |track_i + s null_i| ≤ bound holds for s ≤ (bound - sign(null_i) track_i) / |null_i|.
+    return track, null, share_left(track, null, bound)
+
+
+def share_left(base: jax.Array, null: jax.Array, bound: jax.Array) -> jax.Array:
+    """s ∈ [0, 1]: the largest share of ``null`` (n,) that keeps every |base_i + s null_i| ≤ bound."""
+    # Per joint, |base_i + s null_i| ≤ bound holds for s ≤ (bound - sign(null_i) base_i) / |null_i|.
     moving = jnp.abs(null) > 0
-    room = (bound - jnp.sign(null) * track) / jnp.where(moving, jnp.abs(null), 1.0)
-    share = jnp.clip(jnp.min(jnp.where(moving, room, 1.0)), 0.0, 1.0)
-    return track, null, share
+    room = (bound - jnp.sign(null) * base) / jnp.where(moving, jnp.abs(null), 1.0)
+    return jnp.clip(jnp.min(jnp.where(moving, room, 1.0)), 0.0, 1.0)
 
 
 def null_space_part(

@@ -16,10 +16,11 @@ from typing import NamedTuple
 import jax
 import jax.numpy as jnp
 
+from ..core.linalg import rate_terms, share_left
 from ..core.numerics import wrap_by_rounding
 from ..core.params import ControllerParams
 from .geometry import edge_rows, turning_terms
-from .kinematics import PlanarArm, absolute_angles, joint_positions, link_vectors
+from .kinematics import PlanarArm, absolute_angles, jacobian, joint_positions, link_vectors
 
 
 def _cross(a: jax.Array, b: jax.Array) -> jax.Array:
@@ -243,3 +244,28 @@ def posture_velocity(
     rotations, _ = desired_rotations(arm, theta, vertices, active, end_effector_motion, params)
     previous = jnp.concatenate([jnp.zeros((1,), rotations.dtype), rotations[:-1]])
     return wrap_by_rounding(rotations - previous)
+
+
+def avoidance_first_velocity(
+    arm: PlanarArm,
+    theta: jax.Array,
+    vertices: jax.Array,
+    active: jax.Array,
+    end_effector_motion: jax.Array,
+    params: ControllerParams,
+) -> jax.Array:
+    """z: (n,) of :func:`posture_velocity`, its avoidance given the joint-step budget first [rad/step].
+
+    Departs from the paper (an option under study, docs/diagnosis.md): z splits into the posture
+    without obstacles (the reshaping that tracking asks) and the rest (the escapes, Eqs. 18–22).
+    Eq. 3's bound then cuts the reshaping before it cuts any escape, where the paper's z is cut
+    as a whole. Two backward passes per step.
+    """
+    z = posture_velocity(arm, theta, vertices, active, end_effector_motion, params)
+    reshape = posture_velocity(arm, theta, vertices, jnp.zeros_like(active), end_effector_motion, params)
+    escape = z - reshape
+    J = jacobian(arm, theta)
+    track, null_escape, s_escape = rate_terms(J, end_effector_motion, escape, params)
+    _, null_reshape, _ = rate_terms(J, end_effector_motion, reshape, params)
+    s_reshape = share_left(track + s_escape * null_escape, null_reshape, params.max_joint_step)
+    return s_escape * escape + s_reshape * reshape

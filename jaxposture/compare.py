@@ -41,10 +41,13 @@ def compare(
     methods: tuple[str, ...] | None = None,
     seed: int = SEED,
     progress: Callable[[str], None] = lambda message: None,
+    safety: tuple[str, ...] = ("none",),
 ) -> tuple[list[dict], dict[str, dict[str, np.ndarray]]]:
     """Every method on ``scenes`` suite scenes per family, each with its own default gains.
 
-    ``methods`` None runs every registered method that has a z function for the families' arms.
+    ``methods`` None runs every registered method that has a z function for the families' arms;
+    each runs once per entry of ``safety`` (``jaxposture.methods.SAFETY``), its rows named after
+    it (``posture``, ``posture+damper``).
 
     Returns:
       rows: one dict per (family, method): success (collision-free and max tracking error ≤ 1e-3
@@ -63,9 +66,10 @@ def compare(
         stacked = scenarios.stack_scenes(family_scenes)
         reach = np.array([s.reach for s in family_scenes])
         success[family] = {}
-        for method in family_methods:
+        for base, filter_ in ((m, f) for m in family_methods for f in safety):
+            method = registry.with_safety(base, filter_)
             progress(f"{family}: {method} on {scenes} scenes")
-            params = scenarios.build_params(family_scenes[0].with_controller(method=method))
+            params = scenarios.build_params(family_scenes[0].with_controller(method=base, safety=filter_))
             summary, trajectory, compile_s, run_s = run_method(stacked, params, method)
             free = np.asarray(summary.first_contact_step) < 0
             ok = free & (np.asarray(summary.max_tracking_error) <= 1e-3 * reach)

@@ -28,7 +28,7 @@ def simulate(scenario: Scenario) -> RunResult:
     """Roll out ``scenario`` with its [controller]; the arrays of trajectory.npz and the metrics."""
     scene = scenarios.build_scene(scenario)
     params = scenarios.build_params(scenario)
-    method = scenario.controller["method"]
+    method = scenario.method_name
     start = time.perf_counter()
     summary, trajectory = jax.block_until_ready(jitted_rollout(scene, params, method=methods.get(method)))
     wall = time.perf_counter() - start

@@ -22,9 +22,10 @@ import jax
 import jax.numpy as jnp
 
 from . import arms, planar, spatial
+from .core.linalg import null_space_part, resolve_rates
 from .core.params import DEFAULTS, ControllerParams, controller_params
 from .core.pytree import replace, traced_fields
-from .core.qp import DamperSettings
+from .core.qp import DamperSettings, solve_damper_qp
 
 ZFunction = Callable[..., jax.Array]
 
@@ -126,13 +127,72 @@ def unregister(name: str) -> None:
 
 
 def get(method: str | Method) -> Method:
-    """The method registered as ``method`` (a Method is returned as it is)."""
+    """The method registered as ``method`` (a Method is returned as it is); ``"name+damper"`` is
+    that method behind the velocity-damper safety filter (:func:`with_safety`)."""
     if isinstance(method, Method):
         return method
+    if isinstance(method, str) and method.endswith(FILTER_SUFFIX) and method[: -len(FILTER_SUFFIX)] in _REGISTRY:
+        inner = _REGISTRY[method[: -len(FILTER_SUFFIX)]]
+        key = (method, id(inner))
+        if key not in _FILTERED:
+            _FILTERED[key] = _behind_damper(inner)
+        return _FILTERED[key]
     try:
         return _REGISTRY[method]
     except (KeyError, TypeError):
         raise ValueError(f"unknown method {method!r}; valid: {sorted(_REGISTRY)}") from None
+
+
+# The safety filters a method can run behind: "none", or "damper", the velocity damper's
+# constraints applied to the method's final joint step in one QP that keeps tracking.
+SAFETY = ("none", "damper")
+FILTER_SUFFIX = "+damper"
+_FILTERED: dict[tuple[str, int], Method] = {}
+
+
+def with_safety(name: str, safety: str = "none") -> str:
+    """The name under which ``name`` runs behind ``safety`` (one of :data:`SAFETY`)."""
+    if safety not in SAFETY:
+        raise ValueError(f"unknown safety filter {safety!r}; valid: {', '.join(SAFETY)}")
+    return name if safety == "none" else name + FILTER_SUFFIX
+
+
+def damper_filter(inner: ZFunction) -> ZFunction:
+    """The z for which Eq. 3 takes ``inner``'s step passed through the velocity damper's QP.
+
+    Apart from the principle: the method's own step Δθ_m (its z through Eq. 3) is what the QP
+    stays nearest to, under the damper's rows (the method's d_s and Δω, the default
+    :class:`~jaxposture.core.qp.DamperSettings`) and with tracking kept by its ℓ1 penalty.
+    """
+
+    def z(arm, theta, obstacles, active, end_effector_motion, params):
+        J = arms.jacobian(arm, theta)
+        wanted = resolve_rates(
+            J,
+            end_effector_motion,
+            inner(arm, theta, obstacles, active, end_effector_motion, params).reshape(-1),
+            params,
+        )
+        settings = DamperSettings()
+        rows, upper = arms.kind(arm).damper_rows(arm, theta, obstacles, active, params, settings)
+        limits = None if arm.joint_limits is None else arm.joint_limits.reshape(-1, 2)
+        step = solve_damper_qp(
+            rows, upper, J, theta.reshape(-1), limits, end_effector_motion, params, settings, reference=wanted
+        )
+        return null_space_part(J, step, end_effector_motion, params).reshape(theta.shape)
+
+    return z
+
+
+def _behind_damper(inner: Method) -> Method:
+    return Method(
+        planar=None if inner.planar is None else damper_filter(inner.planar),
+        spatial=None if inner.spatial is None else damper_filter(inner.spatial),
+        defaults=inner.defaults,
+        settings=inner.settings,
+        bounds=inner.bounds,
+        description=f"{inner.description}, behind the velocity-damper safety filter",
+    )
 
 
 def names(dimension: int | None = None) -> tuple[str, ...]:

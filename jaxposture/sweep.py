@@ -70,9 +70,7 @@ def run_sweep(
     params = scenarios.build_params(scenario)
     field = lambda k: SWEEPABLE[k] if k in SWEEPABLE else (k, float)  # noqa: E731
     batched = grid(params, **{field(k)[0]: [field(k)[1](v) for v in vals] for k, vals in axes.items()})
-    summary, _ = batch_rollout(
-        scene, batched, method=scenario.controller["method"], chunk_size=chunk_size, progress=progress
-    )
+    summary, _ = batch_rollout(scene, batched, method=scenario.method_name, chunk_size=chunk_size, progress=progress)
     shape = tuple(len(v) for v in axes.values())
     first = summary.first_contact_step.reshape(shape)
     error = summary.max_tracking_error.reshape(shape)

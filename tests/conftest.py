@@ -121,6 +121,8 @@ _COST = {
     "test_fast_paths.py": 9,
     "test_kinematics.py": 9,
     "test_methods.py": 18,
+    "test_safety.py": 20,
+    "test_diagnosis.py": 8,
 }
 
 

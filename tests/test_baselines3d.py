@@ -135,7 +135,8 @@ def test_velocity_damper_rows_hold_on_the_solved_step(scene):
     np.testing.assert_allclose(J @ dtheta, motion, atol=1e-6)
 
 
-@pytest.mark.parametrize("method", BASELINES)
+# The last: tracking alone behind the velocity-damper safety filter (tests/test_safety.py), in 3-D.
+@pytest.mark.parametrize("method", [*BASELINES, "pseudoinverse+damper"])
 def test_one_step_turns_the_near_link_away_and_keeps_the_end_effector(scene, method):
     obstacles, active = scene
     params = controller_params(jnp.float64)

@@ -51,10 +51,14 @@ def command(args: argparse.Namespace) -> int:
             raise ConfigError(f"--method: unknown method {m!r} (valid: {', '.join(methods.names())})")
     if args.scenes < 1 or args.steps < 1 or args.links < 3:
         raise ConfigError("--scenes and --steps must be ≥ 1 and --links ≥ 3")
-    rows, success = compare.compare(families, args.scenes, args.links, args.steps, chosen, seed=seed, progress=progress)
+    safety = ("none", *dict.fromkeys(f for f in args.safety or () if f != "none"))
+    rows, success = compare.compare(
+        families, args.scenes, args.links, args.steps, chosen, seed=seed, progress=progress, safety=safety
+    )
     table = compare.markdown(rows)
     out = Path(args.out) if args.out else Path("runs") / "compare"
-    lost = compare.defeats(success) if all("posture" in by_method for by_method in success.values()) else {}
+    plain = {family: {m: ok for m, ok in by.items() if m in methods.METHODS} for family, by in success.items()}
+    lost = compare.defeats(plain) if all("posture" in by for by in plain.values()) else {}
 
     def write(folder: Path) -> None:
         (folder / "compare.md").write_text(table)
@@ -107,6 +111,12 @@ def add_parser(sub) -> None:
     co.add_argument("--links", type=int, default=10, help="links per arm (default 10)")
     co.add_argument("--steps", type=int, default=400, help="control steps per scene (default 400)")
     co.add_argument("--method", action="append", help="a registered method (repeatable; default: every method)")
+    co.add_argument(
+        "--safety",
+        action="append",
+        choices=("none", "damper"),
+        help="also run every method behind this safety filter, in rows of their own (e.g. posture+damper)",
+    )
     co.add_argument("--seed", type=int, default=None, help="first scene seed (default: the held-out range, 100000)")
     co.add_argument("--out", help="output folder (default: runs/compare)")
     co.add_argument("--no-figures", action="store_true", help="write only compare.md and compare.json")

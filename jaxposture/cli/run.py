@@ -48,7 +48,7 @@ def run_scenario(
         (folder / "metrics.json").write_text(json.dumps(json_safe(result.metrics), indent=2) + "\n")
         if figures:
             progress("drawing figures")
-            write_figures(folder, result, f"{scenario.name}: {result.metrics['method']}")
+            write_figures(folder, result, f"{scenario.name}: {scenario.method_name}")
 
     write_atomically(out, write)
     return result
@@ -56,7 +56,7 @@ def run_scenario(
 
 def command(args: argparse.Namespace) -> int:
     scenario = load_or_builtin(args.config).with_controller(
-        method=args.method, safe_distance=args.safe_distance, rotation_step_deg=args.rotation_step
+        method=args.method, safe_distance=args.safe_distance, rotation_step_deg=args.rotation_step, safety=args.safety
     )
     out = Path(args.out) if args.out else Path("runs") / (scenario.name or "scenario")
     result = run_scenario(scenario, out, figures=not args.no_figures, progress=progress)
@@ -64,7 +64,7 @@ def command(args: argparse.Namespace) -> int:
     verdict = (
         "collision-free" if m["collision_free"] else f"CONTACT first at step {m['first_contact_step']} of {m['steps']}"
     )
-    print(f"{scenario.name}: {m['method']} — {verdict}")
+    print(f"{scenario.name}: {scenario.method_name} — {verdict}")
     print(f"  min clearance       {m['min_clearance']:.4f} (d_s = {m['safe_distance']:g})")
     print(
         f"  max tracking error  {m['max_tracking_error']:.3e} "
@@ -90,6 +90,11 @@ def add_parser(sub) -> None:
     run.add_argument("--safe-distance", type=float, help="d_s, overriding controller.safe_distance")
     run.add_argument(
         "--rotation-step", type=float, metavar="DEG", help="Δω in degrees, overriding controller.rotation_step_deg"
+    )
+    run.add_argument(
+        "--safety",
+        choices=("none", "damper"),
+        help="run the method behind a safety filter, overriding controller.safety",
     )
     run.add_argument("--no-figures", action="store_true", help="write only trajectory.npz and metrics.json")
     run.set_defaults(func=command)

@@ -47,7 +47,7 @@ def run_tune(
     dtype = jnp.float32 if dtype is None else dtype
     if iterations < 0:
         raise ConfigError(f"--iterations: must be ≥ 0, got {iterations}")
-    method = scenario.controller["method"]
+    method = scenario.method_name
     n = scenario.lengths.size
     short = min(scenario.steps, 200)
     families = suite.families(scenario.dimension)  # a family of the scenario's dimension

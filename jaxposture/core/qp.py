@@ -188,6 +188,7 @@ def assemble_qp(
     end_effector_motion: jax.Array,
     params: ControllerParams,
     settings: DamperSettings,
+    reference: jax.Array | None = None,
 ) -> tuple[jax.Array, ...]:
     """The QP of one step from its damper rows (A_damp: (R, m), upper_damp: (R,)) and the
     end-effector Jacobian J: (w, m), for m joint coordinates theta (m,) with joint_limits (m, 2)
@@ -199,7 +200,8 @@ def assemble_qp(
     lower = upper = ẋ_e and penalty μ_k = settings.tracking_penalty / ‖J_k‖: a shortfall δ along axis k
     costs settings.tracking_penalty [rad] times δ / ‖J_k‖, about the joint motion that would make it up.
     The box is |Δθ_i| ≤ max_joint_step, narrowed to the joint limits when the arm has them
-    (keeping Δθ = 0 inside).
+    (keeping Δθ = 0 inside). ``reference`` (m,) replaces J⁺ẋ_e as the step the QP stays nearest
+    to (a safety filter's: another method's step).
     """
     m = theta.shape[0]
     low = jnp.full((m,), -params.max_joint_step, theta.dtype)
@@ -207,7 +209,8 @@ def assemble_qp(
     if joint_limits is not None:
         low = jnp.minimum(jnp.maximum(low, joint_limits[:, 0] - theta), 0.0)
         high = jnp.maximum(jnp.minimum(high, joint_limits[:, 1] - theta), 0.0)
-    reference = pseudoinverse(J, params.damping, params.singular_threshold) @ end_effector_motion
+    if reference is None:
+        reference = pseudoinverse(J, params.damping, params.singular_threshold) @ end_effector_motion
     row_sq = jnp.sum(J**2, axis=1)
     nonzero = row_sq > 0
     row_norm = jnp.where(nonzero, safe_sqrt(row_sq), 1.0)
@@ -232,11 +235,12 @@ def solve_damper_qp(
     end_effector_motion: jax.Array,
     params: ControllerParams,
     settings: DamperSettings,
+    reference: jax.Array | None = None,
 ) -> jax.Array:
     """Δθ_qp: (k,) the step's joint step [rad]: :func:`assemble_qp` solved by :func:`solve_qp`,
     then clipped to the box (which the fixed-iteration solution meets only to tolerance)."""
     P, q, A, lower, upper, low, high, penalty = assemble_qp(
-        A_damp, upper_damp, J, theta, joint_limits, end_effector_motion, params, settings
+        A_damp, upper_damp, J, theta, joint_limits, end_effector_motion, params, settings, reference
     )
     step = solve_qp(P, q, A, lower, upper, low, high, penalty, iterations=settings.iterations, rho=settings.rho)
     return jnp.clip(step, low, high)

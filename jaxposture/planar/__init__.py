@@ -2,11 +2,12 @@
 
 The arm interface, shared name for name with :mod:`jaxposture.spatial`: ``Arm``, ``Obstacles``,
 ``joint_positions``, ``end_effector``, ``jacobian``, ``clearance`` and the z functions of the
-built-in methods, each ``z(arm, theta, obstacles, active, end_effector_motion, params)``.
+built-in methods, each ``z(arm, theta, obstacles, active, end_effector_motion, params)``, and
+``damper_rows`` (the velocity dampers, for the damper and the safety filter).
 """
 
 from .baselines import maciejewski_klein_velocity, potential_field_velocity
-from .damper import velocity_damper_velocity
+from .damper import damper_rows, velocity_damper_velocity
 from .kinematics import PlanarArm, end_effector, jacobian, joint_positions
 from .obstacles import Obstacles, clearance
 from .posture import posture_velocity
@@ -27,4 +28,5 @@ __all__ = [
     "potential_field_velocity",
     "maciejewski_klein_velocity",
     "velocity_damper_velocity",
+    "damper_rows",
 ]

@@ -38,6 +38,7 @@ SCHEMA: dict[str, dict[str, Any]] = {
         "damping": DEFAULTS["damping"],
         "singular_threshold": DEFAULTS["singular_threshold"],
         "max_joint_step_deg": math.degrees(DEFAULTS["max_joint_step"]),
+        "safety": "none",
     },
     "path": {"waypoints": None, "steps": 800},
     "simulation": {"dt": 0.01},
@@ -75,6 +76,11 @@ class Scenario:
     obstacles: tuple  # planar: Polygon entries; spatial: SpatialObstacle entries
     joint_limits: np.ndarray | None = None  # (n, 2) [rad], or None
     controller_given: frozenset = frozenset()  # the [controller] keys set in the file or by overrides
+
+    @property
+    def method_name(self) -> str:
+        """The method the scenario runs: controller.method, behind its safety filter if any."""
+        return methods.with_safety(self.controller["method"], self.controller["safety"])
 
     @property
     def reach(self) -> float:
@@ -273,6 +279,7 @@ def controller_defaults(method: str) -> dict[str, Any]:
         "damping": d["damping"],
         "singular_threshold": d["singular_threshold"],
         "max_joint_step_deg": math.degrees(d["max_joint_step"]),
+        "safety": "none",
         **own,
     }
 
@@ -288,8 +295,10 @@ def check_controller(table: dict, dimension: int = 2) -> dict:
     m = methods.get(method)
     check_keys(table, {**SCHEMA["controller"], **dict.fromkeys(m.setting_names())}, "controller.")
     out = {**controller_defaults(method), **table}
+    if out["safety"] not in methods.SAFETY:
+        raise ConfigError(f"controller.safety: unknown filter {out['safety']!r} (valid: {', '.join(methods.SAFETY)})")
     for key in SCHEMA["controller"]:
-        if key != "method":
+        if key not in ("method", "safety"):
             out[key] = number(out[key], f"controller.{key}")
     positive(out["safe_distance"], "controller.safe_distance")
     positive(out["rotation_step_deg"], "controller.rotation_step_deg")

@@ -109,7 +109,8 @@ def check_outcome(outcome):
     assert np.all(np.linalg.norm(s.waypoints - s.base, axis=1) <= s.reach)
     own = jp.METHODS[s.controller["method"]].setting_names()  # a method's own settings are keys too
     assert set(s.controller) == set(config.SCHEMA["controller"]) | set(own)
-    assert all(math.isfinite(v) for k, v in s.controller.items() if k != "method")
+    assert all(math.isfinite(v) for k, v in s.controller.items() if k not in ("method", "safety"))
+    assert s.controller["safety"] in ("none", "damper")
     assert s.controller["safe_distance"] > 0
     for p in s.obstacles:
         assert p.vertices.ndim == 2 and p.vertices.shape[0] >= dim + 1 and p.vertices.shape[1] == dim

@@ -9,6 +9,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 import pytest
+from _shapes import beside_link_3
 
 import jaxposture as jp
 from jaxposture import config
@@ -118,19 +119,9 @@ def test_soft_rows_are_an_exact_l1_penalty():
         np.testing.assert_allclose(solve(jnp.asarray(mu)), [max(1.0 - mu, 0.0)], atol=1e-8)
 
 
-def _scene(gap):
-    """A 5-link arm and a 0.6 × 0.6 rectangle to the right of link 3's middle, its near edge
-    parallel to the link at ``gap`` from the link's axis (clearance gap - radius, radius 0.1).
-    Every test's scene has these shapes, so the jitted functions compile once for the file."""
-    arm = jp.PlanarArm(lengths=jnp.array([2.0, 1.8, 1.6, 1.4, 1.2]), base=jnp.zeros(2), radius=jnp.asarray(0.1))
-    theta = jnp.radians(jnp.array([60.0, -30.0, -20.0, -10.0, 0.0]))
-    H = jp.joint_positions(arm, theta)
-    along = (H[3] - H[2]) / jnp.linalg.norm(H[3] - H[2])
-    right = jnp.array([along[1], -along[0]])
-    corners = jnp.array([[-0.3, 0.0], [0.3, 0.0], [0.3, 0.6], [-0.3, 0.6]]) + jnp.array([[0.0, gap]])
-    rectangle = (H[2] + H[3])[None, :] / 2 + corners[:, :1] * along[None, :] + corners[:, 1:] * right[None, :]
-    vertices = jnp.stack([rectangle, rectangle + 100.0])  # and a far, inactive one (padding)
-    return arm, theta, vertices, jnp.array([True, False]), right
+def _scene(gap=0.3):
+    """The scene of tests/_shapes.beside_link_3: every test here has its shapes (one compile each)."""
+    return beside_link_3(gap)
 
 
 def test_damper_holds_and_tracking_is_kept_where_the_pseudoinverse_step_violates_it():

@@ -9,6 +9,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 import pytest
+from _shapes import beside_link_3
 
 import jaxposture as jp
 from jaxposture import compare, config, methods
@@ -18,15 +19,8 @@ ROOT = Path(__file__).resolve().parents[1]
 
 
 def _scene(gap=0.3):
-    """A 5-link arm and a rectangle beside link 3 (tests/test_damper.py's scene)."""
-    arm = jp.PlanarArm(lengths=jnp.array([2.0, 1.8, 1.6, 1.4, 1.2]), base=jnp.zeros(2), radius=jnp.asarray(0.1))
-    theta = jnp.radians(jnp.array([60.0, -30.0, -20.0, -10.0, 0.0]))
-    H = jp.joint_positions(arm, theta)
-    along = (H[3] - H[2]) / jnp.linalg.norm(H[3] - H[2])
-    right = jnp.array([along[1], -along[0]])
-    corners = jnp.array([[-0.3, 0.0], [0.3, 0.0], [0.3, 0.6], [-0.3, 0.6]]) + jnp.array([[0.0, gap]])
-    rectangle = (H[2] + H[3])[None, :] / 2 + corners[:, :1] * along[None, :] + corners[:, 1:] * right[None, :]
-    return arm, theta, jnp.stack([rectangle, rectangle + 100.0]), jnp.array([True, False]), right
+    """The scene of tests/_shapes.beside_link_3: every test here has its shapes (one compile each)."""
+    return beside_link_3(gap)
 
 
 step = jax.jit(jp.posture_step, static_argnames="method")

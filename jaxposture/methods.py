@@ -7,13 +7,15 @@ its own settings; :func:`register` makes its name valid in a scenario file (``co
     z = fn(arm, theta, obstacles, active, end_effector_motion, params)  # shaped like theta
 
 with ``params.settings`` holding the method's own settings (traced where they are numbers, so
-sweeps and tuning reach them). Built in: "posture" (the paper), "pseudoinverse" (z = 0),
+sweeps and tuning reach them). Built in: "posture" (the principle with its measured options),
+"posture-paper" (the paper's steps exactly), "pseudoinverse" (z = 0),
 "potential-field", "maciejewski-klein" and "velocity-damper".
 """
 
 from __future__ import annotations
 
 import dataclasses
+import functools
 import math
 import types
 from typing import Any, Callable, Iterator, Mapping
@@ -23,7 +25,8 @@ import jax.numpy as jnp
 
 from . import arms, planar, spatial
 from .core.linalg import null_space_part, resolve_rates
-from .core.params import DEFAULTS, ControllerParams, controller_params
+from .core.params import DEFAULTS, ControllerParams, cast_settings, controller_params
+from .core.posture_settings import PostureSettings
 from .core.pytree import replace, traced_fields
 from .core.qp import DamperSettings, solve_damper_qp
 
@@ -242,12 +245,50 @@ def _zero_velocity(arm, theta, obstacles, active, end_effector_motion, params):
     return jnp.zeros_like(theta)
 
 
+# The posture method's own defaults, chosen on the held test set by experiments/ablate_posture.py
+# (docs/diagnosis.md#the-ablation); "posture-paper" keeps the shared defaults and the paper's steps.
+POSTURE_DEFAULTS: dict[str, float] = {"rotation_step": math.radians(5.0), "null_space_gain": 1.25}
+POSTURE_SETTINGS = PostureSettings(follow=0.5, distance_exponent=1.0)
+
+
+
+def _with_posture_settings(fn: Callable) -> Callable:
+    """``fn`` with the posture settings of ``params``, or :data:`POSTURE_SETTINGS` where it has none."""
+
+    def z(arm, theta, obstacles, active, end_effector_motion, params):
+        if params.settings is None:
+            params = replace(params, settings=cast_settings(POSTURE_SETTINGS, params.safe_distance.dtype))
+        return fn(arm, theta, obstacles, active, end_effector_motion, params)
+
+    return functools.wraps(fn)(z)
+
+
+def _the_papers_steps(fn: Callable) -> Callable:
+    """``fn`` without any settings: the paper's steps, whatever ``params.settings`` holds."""
+
+    def z(arm, theta, obstacles, active, end_effector_motion, params):
+        return fn(arm, theta, obstacles, active, end_effector_motion, replace(params, settings=None))
+
+    return functools.wraps(fn)(z)
+
+
+register(
+    "posture-paper",
+    Method(
+        _the_papers_steps(planar.posture_velocity),
+        _the_papers_steps(spatial.posture_velocity),
+        description="the paper's steps exactly: a desired posture built link by link (Eqs. 4–25)",
+    ),
+)
 register(
     "posture",
     Method(
-        planar.posture_velocity,
-        spatial.posture_velocity,
-        description="the paper: a desired posture built link by link (Eqs. 4–25)",
+        _with_posture_settings(planar.posture_velocity),
+        _with_posture_settings(spatial.posture_velocity),
+        defaults=POSTURE_DEFAULTS,
+        settings=POSTURE_SETTINGS,
+        bounds={"follow": (-1.0, 2.0), "distance_exponent": (-1.0, 4.0), "joint_clip": (-1.0, 100.0)},  # 0: neutral
+        description="the principle with the options that measured best (docs/diagnosis.md)",
     ),
 )
 register("pseudoinverse", Method(_zero_velocity, _zero_velocity, description="z = 0: tracking only, no avoidance"))

@@ -142,8 +142,9 @@ def test_a_control_step_and_the_loss_gradient_are_finite_and_within_bounds(scena
     bound = float(params.max_joint_step)
     vertices, active = scene.obstacles.vertices, scene.obstacles.active
     for method in jp.METHODS:
+        own = config.build_params(scenario.with_controller(method=method), F64)  # its own settings
         theta_next, info = _step(
-            scene.arm, vertices, active, scene.theta0, scene.targets[0], scene.targets[1], params, method
+            scene.arm, vertices, active, scene.theta0, scene.targets[0], scene.targets[1], own, method
         )
         assert _all_finite((theta_next, info)), method
         assert float(jnp.max(jnp.abs(info.joint_step))) <= bound + STEP_TOL, method

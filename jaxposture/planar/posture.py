@@ -19,6 +19,8 @@ import jax.numpy as jnp
 from ..core.linalg import rate_terms, share_left
 from ..core.numerics import wrap_by_rounding
 from ..core.params import ControllerParams
+from ..core.posture_settings import clip_joints, posture_settings, scheduled_closeness
+from ..core.pytree import replace
 from .geometry import edge_rows, turning_terms
 from .kinematics import PlanarArm, absolute_angles, jacobian, joint_positions, link_vectors
 
@@ -75,6 +77,7 @@ def escape_angles(
     radius: jax.Array,
     safe_distance: jax.Array,
     rotation_step: jax.Array,
+    distance_exponent: jax.Array | None = None,
 ) -> tuple[jax.Array, jax.Array]:
     """Δθ̃_ij of Eq. (20) for one link against every polygon, and the distances d_ij.
 
@@ -84,6 +87,8 @@ def escape_angles(
       vertices: (P, V, 2) polygons; active: (P,) bool, padding slots never act.
       radius: () link radius, by which the polygons are grown (Sect. 4).
       safe_distance: () d_s.  rotation_step: () Δω_i [rad].
+      distance_exponent: () p of :class:`~jaxposture.core.posture_settings.PostureSettings`
+        (Δω scheduled by distance); None is Eq. 20.
 
     Returns:
       (P,) escape angles [rad] and (P,) signed distances d_ij (negative when penetrating).
@@ -96,6 +101,7 @@ def escape_angles(
     # Eq. (20); departs for d < 0 (penetration): the factor is held at its maximum, 1, instead
     # of falling again, so a link inside an obstacle keeps escaping at the full rate.
     closeness = 1.0 - (jnp.maximum(d, 0.0) / safe_distance) ** 2
+    closeness = scheduled_closeness(closeness, d, safe_distance, distance_exponent)
     near = (d < safe_distance) & active
     # Eq. (18) as scaled_gradient writes it, -2 (s/l)(Ô × n̂) with s/l = lever and
     # Ô × n̂ = sine_num / sine_den, times Eq. (20)'s factor; the division last, so that XLA
@@ -184,6 +190,9 @@ def backward_pass(
     H = joint_positions(arm, theta)
     O = link_vectors(arm, theta)
     rotation_step = jnp.broadcast_to(params.rotation_step, (n,))
+    settings = posture_settings(params)
+    exponent = None if settings is None else settings.distance_exponent
+    follow = None if settings is None else settings.follow
 
     # Joint i+1 (between links i and i+1) and its limits, for i = 3 … n; link n has none.
     theta_next = jnp.concatenate([theta[3:], jnp.zeros((1,), theta.dtype)])
@@ -197,10 +206,18 @@ def backward_pass(
     def backward(carry, link):
         # One link of the backward pass, i = n … 3 (Eqs. 4–6, 20–22).
         motion, next_rotation = carry
-        distal, orientation, step, joint, low, high = link
+        distal, proximal, orientation, step, joint, low, high = link
         pivot = distal + motion  # H_{i+1} + ẋ_{i+1}
-        angles, d = escape_angles(pivot, orientation, vertices, active, arm.radius, params.safe_distance, step)
-        rotation = compromise(angles)  # Eq. (21)
+        turn, oriented = jnp.zeros((), theta.dtype), orientation
+        if follow is not None:
+            # Option (departs from Sect. 3, which only translates the link): turned by α of the
+            # way toward where its proximal joint was (FABRIK's backward reach), so the motion
+            # shrinks along the chain instead of carrying the whole arm with the end-effector.
+            back = pivot - proximal
+            turn = follow * jnp.arctan2(_cross(orientation, back), jnp.sum(orientation * back))
+            oriented = _rotate(orientation, turn)
+        angles, d = escape_angles(pivot, oriented, vertices, active, arm.radius, params.safe_distance, step, exponent)
+        rotation = turn + compromise(angles)  # Eq. (21)
         # End of Sect. 4: Δθ̃_i pruned so that joint i+1, θ_{i+1} + Δθ̃_{i+1} - Δθ̃_i, stays in its range.
         rotation = jnp.clip(rotation, joint + next_rotation - high, joint + next_rotation - low)
         desired = _rotate(orientation, rotation)  # Eq. (22)
@@ -211,7 +228,7 @@ def backward_pass(
     (motion3, _), (rotations, closest, positive, negative) = jax.lax.scan(
         backward,
         (end_effector_motion, jnp.zeros((), theta.dtype)),
-        (H[3:], O[2:], rotation_step[2:], theta_next, lower, upper),
+        (H[3:], H[2:-1], O[2:], rotation_step[2:], theta_next, lower, upper),
         reverse=True,
     )
     # Links 1 and 2 close the chain so the base stays put (Sect. 3).
@@ -240,7 +257,24 @@ def posture_velocity(
     """z: (n,) joint velocity toward the collision-free posture, z = θ^d - θ (Eqs. 9–14) [rad/step].
 
     θ^d_i = φ^d_i - φ^d_{i-1} (Eqs. 9–11), so z_i = δφ_i - δφ_{i-1}, wrapped to (-π, π].
+    With :class:`~jaxposture.core.posture_settings.PostureSettings` in ``params.settings``, its
+    options apply (substeps of the backward pass, z saturated per joint); without, the paper's step.
     """
+    settings = posture_settings(params)
+    substeps = 1 if settings is None else settings.substeps
+    if substeps == 1:
+        z = _one_pass(arm, theta, vertices, active, end_effector_motion, params)
+    else:
+        # Sub-steps: each pass plans 1/m of the step from the posture the previous pass desired.
+        part = replace(params, rotation_step=params.rotation_step / substeps)
+        desired = theta
+        for _ in range(substeps):
+            desired = desired + _one_pass(arm, desired, vertices, active, end_effector_motion / substeps, part)
+        z = wrap_by_rounding(desired - theta)
+    return clip_joints(z, params, settings)
+
+
+def _one_pass(arm, theta, vertices, active, end_effector_motion, params) -> jax.Array:
     rotations, _ = desired_rotations(arm, theta, vertices, active, end_effector_motion, params)
     previous = jnp.concatenate([jnp.zeros((1,), rotations.dtype), rotations[:-1]])
     return wrap_by_rounding(rotations - previous)

@@ -27,6 +27,8 @@ import jax.numpy as jnp
 
 from ..core.numerics import safe_norm, safe_normalize, safe_sqrt, wrap_angle
 from ..core.params import ControllerParams
+from ..core.posture_settings import clip_joints, posture_settings, scheduled_closeness
+from ..core.pytree import replace
 from .geometry import escape_terms
 from .kinematics import SpatialArm, direction, frames, joint_angles
 
@@ -98,6 +100,7 @@ def escape_angles(
     safe_distance: jax.Array,
     rotation_step: jax.Array,
     distance: PairTerms,
+    distance_exponent: jax.Array | None = None,
 ) -> tuple[jax.Array, jax.Array]:
     """Δθ̃_igj of Eq. (23) for one link against every obstacle, and the distances d_ij.
 
@@ -109,6 +112,8 @@ def escape_angles(
       radius: () link radius, by which the obstacles are grown (Sect. 4).
       safe_distance: () d_s.  rotation_step: () Δω_i [rad].
       distance: the per-pair function (module docstring).
+      distance_exponent: () p of :class:`~jaxposture.core.posture_settings.PostureSettings`
+        (Δω scheduled by distance); None is Eq. 23.
 
     Returns:
       (P, 2) escape angles [rad], columns g = 1, 2, and (P,) signed distances d_ij.
@@ -121,6 +126,7 @@ def escape_angles(
     grad = jax.vmap(scaled_gradient, in_axes=(None, 0, 0, None))(orientation, lever, normal, axis)
     # Eq. (23); departs for d < 0 (penetration), as the planar code: the factor is held at 1.
     closeness = 1.0 - (jnp.maximum(d, 0.0) / safe_distance) ** 2
+    closeness = scheduled_closeness(closeness, d, safe_distance, distance_exponent)
     near = (d < safe_distance) & active
     angles = jnp.where(near[:, None], grad * (closeness * rotation_step)[..., None], 0.0)
     return angles, jnp.where(active, d, jnp.inf)
@@ -189,27 +195,38 @@ def desired_orientations(
     O = arm.lengths[:, None] * R[:, :, 2]  # Eq. (7)
     H = jnp.concatenate([arm.base[None, :], arm.base[None, :] + jnp.cumsum(O, axis=0)], axis=0)
     rotation_step = jnp.broadcast_to(params.rotation_step, (n,))
+    settings = posture_settings(params)
+    exponent = None if settings is None else settings.distance_exponent
+    follow = None if settings is None else settings.follow
     z = jnp.array([0.0, 0.0, 1.0], theta.dtype)
 
     def backward(motion, link):
         # One link of the backward pass, i = n … 3 (Eqs. 4–6, 23–25).
-        distal, orientation, reference, step = link
+        distal, proximal, translated, reference, step = link
         pivot = distal + motion  # H_{i+1} + ẋ_{i+1}
+        orientation = translated
+        if follow is not None:
+            # Option, as the planar backward pass: turned by α of the way toward where its
+            # proximal joint was (FABRIK's backward reach) before its escape.
+            back = pivot - proximal
+            normal = jnp.cross(translated, back)
+            angle = jnp.arctan2(safe_norm(normal), jnp.dot(translated, back))
+            orientation = _rotate_about(translated, safe_normalize(normal), follow * angle)
         axis = tilt_axis(orientation, reference)
         angles, d = escape_angles(
             pivot, orientation, axis, obstacles, active, arm.radius, params.safe_distance, step,
-            distance,
+            distance, exponent,
         )  # fmt: skip
         rotation = compromise(angles)  # Eq. (24)
         # Eq. (25): R(Δθ̃_i1, Δθ̃_i2) acts on the absolute angles of the link direction, i.e.
         # O^d has spherical angles (θ̃_i1 + Δθ̃_i1, θ̃_i2 + Δθ̃_i2) (Eq. 17). Written as turns,
         # R_z(Δθ̃_i1) R_k(Δθ̃_i2) O_i, which is the same and exact at Δθ̃ = 0 (no atan2 round trip).
         desired = _rotate_about(_rotate_about(orientation, axis, rotation[1]), z, rotation[0])
-        motion = motion + (orientation - desired)  # Eqs. (4), (6): ẋ_i = ẋ_{i+1} + r_i
+        motion = motion + (translated - desired)  # Eqs. (4), (6): ẋ_i = ẋ_{i+1} + r_i
         return motion, (desired, jnp.min(d))
 
     motion3, (distal_orientations, closest) = jax.lax.scan(
-        backward, end_effector_motion, (H[3:], O[2:], R[2:, :, 0], rotation_step[2:]), reverse=True
+        backward, end_effector_motion, (H[3:], H[2:-1], O[2:], R[2:, :, 0], rotation_step[2:]), reverse=True
     )
     # Links 1 and 2 close the chain so the base stays put (Sect. 3).
     target = H[2] + motion3
@@ -230,7 +247,8 @@ def posture_velocity(
 ) -> jax.Array:
     """z: (n, 2) joint velocity toward the collision-free posture, z = θ^d - θ (Eq. 14) [rad/step].
 
-    Same arguments as :func:`desired_orientations`. θ^d comes from O^d by the inverse of Eq. 17,
+    Same arguments as :func:`desired_orientations`; PostureSettings in ``params.settings`` apply as in
+    the planar :func:`~jaxposture.planar.posture.posture_velocity`. θ^d comes from O^d by the inverse of Eq. 17,
     base up (:func:`jaxposture.spatial.kinematics.joint_angles`), and z is wrapped to (-π, π]. z has the
     shape of theta; the controller uses z.reshape(-1), matching the Jacobian's columns.
 
@@ -238,8 +256,15 @@ def posture_velocity(
     the planar pruning of Δθ̃ (end of Sect. 4), which has no one-angle analogue here: a turn of
     link i changes both angles of joint i+1 through the full frame.
     """
-    orientations, _ = desired_orientations(arm, theta, obstacles, active, end_effector_motion, params, distance)
-    desired = joint_angles(orientations, theta)
-    if arm.joint_limits is not None:
-        desired = jnp.clip(desired, arm.joint_limits[..., 0], arm.joint_limits[..., 1])
-    return wrap_angle(desired - theta)
+    settings = posture_settings(params)
+    substeps = 1 if settings is None else settings.substeps
+    part = params if substeps == 1 else replace(params, rotation_step=params.rotation_step / substeps)
+    desired = theta
+    for _ in range(substeps):  # sub-steps, as the planar posture_velocity
+        orientations, _ = desired_orientations(
+            arm, desired, obstacles, active, end_effector_motion / substeps, part, distance
+        )
+        desired = joint_angles(orientations, desired)
+        if arm.joint_limits is not None:
+            desired = jnp.clip(desired, arm.joint_limits[..., 0], arm.joint_limits[..., 1])
+    return clip_joints(wrap_angle(desired - theta), params, settings)

@@ -24,7 +24,7 @@ LAYERS = [
     ["batch"],
     ["scenarios"],
     ["sweep", "tune", "compare", "bench", "episode"],
-    ["plotting"],
+    ["plotting", "viewer"],
     ["config"],
     ["cli"],
     ["__init__"],

@@ -1,4 +1,4 @@
-"""The ``jaxposture`` command: run, sweep, bench, compare and tune scenarios of redundant arms."""
+"""The ``jaxposture`` command: run, sweep, bench, compare, tune and view scenarios of redundant arms."""
 
 from __future__ import annotations
 
@@ -7,12 +7,13 @@ import sys
 
 from ..core import compiling
 from ..scenarios import ConfigError
-from . import bench, compare, run, sweep, tune
+from . import bench, compare, run, sweep, tune, view
 
 DESCRIPTION = """\
 On-line collision avoidance for redundant arms (Chen & Liu's posture generation), in JAX.
 Each command reads a scenario file (TOML; `jaxposture run` without one runs the paper's Fig. 5
-scene) and writes its results into a folder under runs/. `jaxposture COMMAND --help` says more."""
+scene) and writes its results into a folder under runs/; `jaxposture view` shows one live in the
+browser. `jaxposture COMMAND --help` says more."""
 
 
 def _synchronous_cpu_dispatch() -> None:
@@ -28,7 +29,7 @@ def build_parser() -> argparse.ArgumentParser:
         prog="jaxposture", description=DESCRIPTION, formatter_class=argparse.RawDescriptionHelpFormatter
     )
     sub = parser.add_subparsers(dest="command", required=True, metavar="COMMAND")
-    for module in (run, sweep, bench, compare, tune):
+    for module in (run, sweep, bench, compare, tune, view):
         module.add_parser(sub)
     return parser
 

@@ -101,7 +101,8 @@ class Arm:
         field = _RADIANS.get(key, key)
         internal = math.radians(value) if key in _RADIANS else value
         old = getattr(self.params, field)
-        self.params = replace(self.params, **{field: jnp.full_like(old, internal)})  # same shape: no recompile
+        new = jax.device_put(np.full(np.shape(old), internal, old.dtype))  # same shape and dtype: no recompile
+        self.params = replace(self.params, **{field: new})
         return value
 
 

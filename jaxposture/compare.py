@@ -42,12 +42,13 @@ def compare(
     seed: int = SEED,
     progress: Callable[[str], None] = lambda message: None,
     safety: tuple[str, ...] = ("none",),
+    tick: Callable[[int, int], None] | None = None,
 ) -> tuple[list[dict], dict[str, dict[str, np.ndarray]]]:
     """Every method on ``scenes`` suite scenes per family, each with its own default gains.
 
     ``methods`` None runs every registered method that has a z function for the families' arms;
     each runs once per entry of ``safety`` (``jaxposture.methods.SAFETY``), its rows named after
-    it (``posture``, ``posture+damper``).
+    it (``posture``, ``posture+damper``). ``tick(done, total)`` is called after each of these runs.
 
     Returns:
       rows: one dict per (family, method): success (collision-free and max tracking error ≤ 1e-3
@@ -59,9 +60,10 @@ def compare(
         scenes where one method beats another.
     """
     rows, success = [], {}
+    runs = {f: registry.names(suite.dimension_of(f)) if methods is None else methods for f in families}
+    total, done = sum(len(m) for m in runs.values()) * len(safety), 0
     for family in families:
-        dimension = suite.dimension_of(family)
-        family_methods = registry.names(dimension) if methods is None else methods
+        family_methods = runs[family]
         family_scenes = suite.make_family(family, scenes, seed=seed, num_links=num_links, steps=steps)
         stacked = scenarios.stack_scenes(family_scenes)
         reach = np.array([s.reach for s in family_scenes])
@@ -92,6 +94,9 @@ def compare(
                     "us_per_arm_step": run_s / (scenes * steps) * 1e6,
                 }
             )
+            done += 1
+            if tick is not None:
+                tick(done, total)
     return rows, success
 
 

@@ -6,7 +6,8 @@ import argparse
 import json
 
 from .. import bench
-from .common import load_or_builtin, progress
+from .common import load_or_builtin
+from .progress import Bar, add_quiet
 
 
 def jax_device() -> str:
@@ -21,14 +22,18 @@ def command(args: argparse.Namespace) -> int:
     scenario = load_or_builtin(args.config)
     batches = [args.batch] if args.batch else list(bench.DEFAULT_BATCHES)
     rows = []
-    for b in batches:
-        progress(f"batch {b}: compiling and timing {args.steps} steps")
-        rows.append(bench.throughput(scenario, b, args.steps))
-    progress("on-line step latency")
-    latency = bench.step_latency(scenario)
     loop_arms = min(16, max(batches))
-    progress(f"Python loop over {loop_arms} arms")
-    loop = bench.python_loop(scenario, loop_arms, min(args.steps, 25))
+    with Bar(len(batches) + 2, "bench", "stage", args.quiet) as bar:  # each batch, the latency, the loop
+        for b in batches:
+            bar.say(f"batch {b}: compiling and timing {args.steps} steps")
+            rows.append(bench.throughput(scenario, b, args.steps))
+            bar.update_to(len(rows))
+        bar.say("on-line step latency")
+        latency = bench.step_latency(scenario)
+        bar.update_to(len(rows) + 1)
+        bar.say(f"Python loop over {loop_arms} arms")
+        loop = bench.python_loop(scenario, loop_arms, min(args.steps, 25))
+        bar.update_to(len(rows) + 2)
     device = jax_device()
     print(
         f"{scenario.name}: {scenario.lengths.size} links, {len(scenario.obstacles)} obstacles, float32, "
@@ -86,4 +91,5 @@ def add_parser(sub) -> None:
     be.add_argument("--steps", type=int, default=100, help="steps per timed rollout (default 100)")
     be.add_argument("--figure", help="also draw throughput against batch size into this PNG")
     be.add_argument("--json", action="store_true", help="print one JSON object as the last line")
+    add_quiet(be)
     be.set_defaults(func=command)

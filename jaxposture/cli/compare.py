@@ -10,8 +10,8 @@ from .. import compare, methods
 from ..episode import simulate
 from ..scenarios import ConfigError
 from ..scenarios import families as suite
-from .common import progress
 from .files import write_atomically
+from .progress import Bar, add_quiet
 
 
 def _defeat_figures(folder: Path, lost: dict, seed: int, links: int, steps: int) -> None:
@@ -52,9 +52,11 @@ def command(args: argparse.Namespace) -> int:
     if args.scenes < 1 or args.steps < 1 or args.links < 3:
         raise ConfigError("--scenes and --steps must be ≥ 1 and --links ≥ 3")
     safety = ("none", *dict.fromkeys(f for f in args.safety or () if f != "none"))
-    rows, success = compare.compare(
-        families, args.scenes, args.links, args.steps, chosen, seed=seed, progress=progress, safety=safety
-    )
+    with Bar(None, "compare", "run", args.quiet) as bar:
+        rows, success = compare.compare(
+            families, args.scenes, args.links, args.steps, chosen, seed=seed, progress=bar.say, safety=safety,
+            tick=bar.update_to,
+        )  # fmt: skip
     table = compare.markdown(rows)
     out = Path(args.out) if args.out else Path("runs") / "compare"
     plain = {family: {m: ok for m, ok in by.items() if m in methods.METHODS} for family, by in success.items()}
@@ -120,4 +122,5 @@ def add_parser(sub) -> None:
     co.add_argument("--seed", type=int, default=None, help="first scene seed (default: the held-out range, 100000)")
     co.add_argument("--out", help="output folder (default: runs/compare)")
     co.add_argument("--no-figures", action="store_true", help="write only compare.md and compare.json")
+    add_quiet(co)
     co.set_defaults(func=command)

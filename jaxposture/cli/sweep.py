@@ -9,8 +9,8 @@ from pathlib import Path
 import numpy as np
 
 from .. import scenarios, sweep
-from .common import progress
 from .files import write_atomically
+from .progress import Bar, add_quiet
 
 
 def command(args: argparse.Namespace) -> int:
@@ -27,8 +27,15 @@ def command(args: argparse.Namespace) -> int:
         axes[name] = sweep.parse_range(text, name)
     out = Path(args.out) if args.out else Path("runs") / f"{scenario.name or 'scenario'}_sweep"
     cells = int(np.prod([len(v) for v in axes.values()]))
-    progress(f"sweeping {cells} cells of {scenario.name} ({scenario.steps} steps each)")
-    result = sweep.run_sweep(scenario, axes, chunk_size=args.chunk, progress=lambda d, t: progress(f"{d}/{t} cells"))
+    with Bar(cells, scenario.name or "sweep", "cell", args.quiet) as bar:
+        bar.say(f"sweeping {cells} cells of {scenario.name} ({scenario.steps} steps each)")
+
+        def chunk_done(done: int, total: int) -> None:  # once per compiled chunk
+            bar.update_to(done)
+            if not bar.drawn:
+                bar.say(f"{done}/{total} cells")
+
+        result = sweep.run_sweep(scenario, axes, chunk_size=args.chunk, progress=chunk_done)
 
     def write(folder: Path) -> None:
         arrays = {f"axis_{k}": v for k, v in result["axes"].items()}
@@ -91,4 +98,5 @@ def add_parser(sub) -> None:
     sw.add_argument("--chunk", type=int, help="cells per compiled call (default: all at once)")
     sw.add_argument("--out", help="output folder (default: runs/<scenario name>_sweep)")
     sw.add_argument("--no-figures", action="store_true", help="write only sweep.npz and sweep.json")
+    add_quiet(sw)
     sw.set_defaults(func=command)

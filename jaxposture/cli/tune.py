@@ -10,8 +10,8 @@ from typing import Any, Callable
 from .. import scenarios
 from ..scenarios import ConfigError, Scenario, stack_scenes
 from ..scenarios import families as suite
-from .common import progress
 from .files import write_atomically
+from .progress import Bar, add_quiet
 
 
 def _like(scenario: Scenario, others: list[Scenario]) -> list[Scenario]:
@@ -33,10 +33,12 @@ def run_tune(
     weights=None,
     dtype=None,
     progress: Callable[[str], None] = lambda message: None,
+    tick: Callable[[int, int, float], None] | None = None,
 ) -> dict[str, Any]:
     """Tune on ``scenario`` (or on ``scenes`` random scenes of ``family``, 75/25 train/test split),
     write ``out``/tuned.toml, history.json and loss.png, and return the held-out comparison.
-    ``dtype`` is that of the whole computation (float64 needs ``jax_enable_x64``).
+    ``dtype`` is that of the whole computation (float64 needs ``jax_enable_x64``);
+    ``tick(done, total, loss)`` is called after each of the ``iterations + 1`` loss evaluations.
     """
     import jax.numpy as jnp
 
@@ -78,6 +80,8 @@ def run_tune(
     def report(i, value, values):
         shown = ", ".join(f"{k}={v:.4g}" for k, v in values.items())
         progress(f"iteration {i:>3}/{iterations}: loss {value:.5g}  ({shown})")
+        if tick is not None:
+            tick(i + 1, iterations + 1, value)
 
     result = tune(batch, base, iterations, optimizer(optimizer_name, learning_rate), weights, method, report)
     progress(
@@ -121,15 +125,10 @@ def run_tune(
     }
 
 
-def command(args: argparse.Namespace) -> int:
-    import jax
+def _tune_with(args: argparse.Namespace, scenario: Scenario, out: Path, bar: Bar) -> dict[str, Any]:
     import jax.numpy as jnp
 
-    # float64: a whole episode's float32 gradient is mostly rounding (docs/tuning.md).
-    jax.config.update("jax_enable_x64", True)
-    scenario = scenarios.load(args.config)
-    out = Path(args.out) if args.out else Path("runs") / f"{scenario.name or 'scenario'}_tune"
-    report = run_tune(
+    return run_tune(
         scenario,
         out,
         family=args.family,
@@ -140,8 +139,20 @@ def command(args: argparse.Namespace) -> int:
         train_steps=args.train_steps,
         seed=args.seed,
         dtype=jnp.float64,
-        progress=progress,
+        progress=bar.say,
+        tick=lambda done, total, loss: bar.update_to(done, total, loss=f"{loss:.4g}"),
     )
+
+
+def command(args: argparse.Namespace) -> int:
+    import jax
+
+    # float64: a whole episode's float32 gradient is mostly rounding (docs/tuning.md).
+    jax.config.update("jax_enable_x64", True)
+    scenario = scenarios.load(args.config)
+    out = Path(args.out) if args.out else Path("runs") / f"{scenario.name or 'scenario'}_tune"
+    with Bar(max(args.iterations, 0) + 1, scenario.name or "tune", "iteration", args.quiet) as bar:
+        report = _tune_with(args, scenario, out, bar)
     loss = report["loss"]
     best = report["best_iteration"]
     print(
@@ -176,4 +187,5 @@ def add_parser(sub) -> None:
     tu.add_argument("--train-steps", type=int, help="cut training episodes to this many steps (default: whole)")
     tu.add_argument("--seed", type=int, default=0, help="first random-scene seed (default 0)")
     tu.add_argument("--out", help="output folder (default: runs/<scenario name>_tune)")
+    add_quiet(tu)
     tu.set_defaults(func=command)

@@ -123,6 +123,9 @@ _COST = {
     "test_methods.py": 18,
     "test_safety.py": 20,
     "test_diagnosis.py": 8,
+    "test_viewer_browser.py": 22,
+    "test_viewer.py": 16,
+    "test_progress.py": 6,
 }
 
 

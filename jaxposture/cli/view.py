@@ -24,10 +24,13 @@ def command(args: argparse.Namespace) -> int:
     source = viewer.load(args.source)
     if isinstance(source, viewer.Replay) and (args.method or args.ghost):
         raise ConfigError("--method and --ghost steer the live controller; a replay shows the saved episode as it ran")
-    handle = app.serve(source, host=args.host, port=args.port, method=args.method, ghost=args.ghost)
+    try:
+        handle = app.serve(source, host=args.host, port=args.port, method=args.method, ghost=args.ghost)
+    except KeyboardInterrupt:  # Ctrl-C while the step compiles: the server is already stopped
+        return 0
     mode = "replaying" if isinstance(source, viewer.Replay) else "live"
     print(f"jaxposture view ({mode}): {handle.url}  (Ctrl-C stops it)", flush=True)
-    handle.wait()
+    handle.wait()  # until Ctrl-C, then stops the loop and the server
     return 0
 
 

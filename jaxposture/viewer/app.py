@@ -41,6 +41,21 @@ def _number(x: float | None, fmt: str = ".3f") -> str:
     return "—" if x is None or not np.isfinite(x) else format(x, fmt)
 
 
+def _stop_on_failure(init):
+    """For a viewer's __init__: whatever interrupts it once the server runs (Ctrl-C while the step
+    compiles, say) stops the server before it propagates, so no thread is left serving."""
+
+    def wrapped(self, *args, **kwargs):
+        try:
+            init(self, *args, **kwargs)
+        except BaseException:
+            if getattr(self, "server", None) is not None:
+                self.stop()
+            raise
+
+    return wrapped
+
+
 class ArmDrawing:
     """An arm as capsules: one batched cylinder per link and a sphere at each joint."""
 
@@ -96,6 +111,8 @@ class Viewer:
     and ``stop()``; :class:`LiveViewer` and :class:`ReplayViewer` fill it in."""
 
     def __init__(self, host: str, port: int, dimension: int, extent: np.ndarray, reach: float):
+        self._stopping = threading.Event()
+        self._thread: threading.Thread | None = None
         self.server = viser.ViserServer(host=host, port=port, verbose=False)
         self.host, self.port = host, self.server.get_port()
         self.url = f"http://{'localhost' if host in ('127.0.0.1', 'localhost') else host}:{self.port}"
@@ -103,8 +120,6 @@ class Viewer:
         self.playing = False
         self.speed = 1.0
         self.frames = 0  # pages drawn, for tests and the readout
-        self._stopping = threading.Event()
-        self._thread: threading.Thread | None = None
         self.dimension = dimension
         self.radius = 0.01 * reach
         self._camera(extent)
@@ -169,6 +184,7 @@ class Viewer:
 class LiveViewer(Viewer):
     """The on-line controller in real time, steered from the page (see :class:`Live`)."""
 
+    @_stop_on_failure
     def __init__(self, live: Live, host: str, port: int, playing: bool | None = None):
         self.live = live
         scenario = live.scenario
@@ -401,6 +417,7 @@ class LiveViewer(Viewer):
 class ReplayViewer(Viewer):
     """A saved episode scrubbed with a timeline slider and played with a button."""
 
+    @_stop_on_failure
     def __init__(self, replay: Replay, host: str, port: int, playing: bool = False):
         self.replay = replay
         a = replay.arrays

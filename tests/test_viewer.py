@@ -45,23 +45,40 @@ def run_cli(*argv):
 # ---------------------------------------------------------------------------------- live
 
 
-def test_an_untouched_live_episode_is_the_rollout(fig6):
-    """Step for step, with Fig. 6's obstacle moving: the joints and clearance `jaxposture run` writes."""
-    saved = episode.simulate(fig6).arrays
-    live = Live(fig6)
+@pytest.mark.parametrize("name, steps", [("fig6_dynamic", 200), ("spatial_dynamic", 60)])
+def test_an_untouched_live_episode_is_the_rollout(name, steps):
+    """Step for step, obstacles moving: the joints and clearance `jaxposture run` writes, planar and 3-D."""
+    scenario = scenarios.load(SCENES / f"{name}.toml")
+    saved = episode.simulate(scenario).arrays
+    live = Live(scenario)
     assert live.dtype == jnp.float32
     np.testing.assert_allclose(live.arm.joints, saved["joints"][0], atol=F32)
-    for k in range(1, 201):
+    for k in range(1, steps + 1):
         live.step()
         np.testing.assert_allclose(live.arm.joints, saved["joints"][k], atol=F32, err_msg=f"step {k}")
         assert live.arm.clearance == pytest.approx(saved["clearance"][k], abs=F32), k
         assert live.arm.tracking_error == pytest.approx(saved["tracking_error"][k], abs=F32), k
-    assert live.k == 200 and live.time == pytest.approx(200 * fig6.dt)
+    assert live.k == steps and live.time == pytest.approx(steps * scenario.dt)
     # The moving obstacle is where the saved episode has it.
     moving = int(np.argmax(np.linalg.norm(live.velocity, axis=1)))
     np.testing.assert_allclose(
-        live.obstacle_centres()[moving], meshes.distinct(saved["obstacles"][200][moving]).mean(0), atol=F32
+        live.obstacle_centres()[moving], meshes.distinct(saved["obstacles"][steps][moving]).mean(0), atol=F32
     )
+
+
+def test_a_dragged_polyhedron_is_where_the_controller_sees_it():
+    scenario = scenarios.load(SCENES / "spatial_dynamic.toml")
+    live = Live(scenario)
+    for _ in range(5):
+        live.step()
+    moved = live.obstacle_centres()[0] + np.array([0.0, -1.0, -2.0])
+    live.drag_obstacle(0, moved)
+    live.step()
+    np.testing.assert_allclose(live.obstacle_centres()[0], moved, atol=1e-12)
+    offset = jnp.asarray((moved - live.centroids[0])[None], jnp.float32)
+    placed = jp.translate_polyhedron(live.scene.obstacles.polyhedra, offset)
+    expected = arms.clearance(live.scene.arm, live.arm.theta, placed, live.active)
+    assert live.arm.clearance == pytest.approx(float(expected), abs=1e-5)
 
 
 def _compiles(fn):

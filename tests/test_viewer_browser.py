@@ -172,3 +172,43 @@ def test_the_viewer_stops_cleanly():
     assert not handle._thread.is_alive()
     with pytest.raises(OSError):
         socket.create_connection(("127.0.0.1", port), timeout=2).close()
+
+
+def test_the_live_controls_reach_the_state():
+    handle = app.serve(scenarios.load(FIG5), port=0, playing=False)
+    try:
+        handle.press("step")
+        handle.press("step")
+        assert handle.live.k == 2 and not handle.playing
+        handle.choose_method("pseudoinverse")
+        assert handle.live.arm.name == "pseudoinverse"
+        assert handle.sliders["safe_distance"].value == pytest.approx(handle.live.arm.values["safe_distance"])
+        handle.choose_ghost("posture")
+        assert handle.live.ghost.name == "posture" and handle.ghost.visible
+        handle.choose_ghost("none")
+        assert handle.live.ghost is None and not handle.ghost.visible
+        handle.press("reset")
+        assert handle.live.k == 0
+    finally:
+        handle.stop()
+
+
+def test_the_replay_is_scrubbed_and_played(tmp_path):
+    from jaxposture import episode, viewer
+
+    scenario = scenarios.load(FIG5)
+    result = episode.simulate(scenario)
+    np.savez_compressed(tmp_path / "trajectory.npz", **result.arrays)
+    handle = app.serve(viewer.load(tmp_path / "trajectory.npz"), port=0)
+    try:
+        handle.seek(300)
+        assert handle.timeline.value == 300 and handle.replay.frame(handle.position).step == 300
+        assert "step 300/800" in handle.readout.content
+        handle.speed = 4.0
+        handle.press("play")
+        wait_for(lambda: handle.position > 320, what="playback")
+        handle.seek(799)
+        wait_for(lambda: not handle.playing, what="playback to stop at the end")
+        assert handle.position == 800 and "step 800/800" in handle.readout.content
+    finally:
+        handle.stop()

@@ -1,8 +1,9 @@
 """The viewer: a live controller or a saved episode, in the browser (``jaxposture view``).
 
 :mod:`.live` and :mod:`.replay` hold the state the page shows and changes, without the browser;
-:mod:`.meshes` the geometry drawn; :mod:`.app` the viser page (imported only where it is served,
-so the package imports without viser, an optional extra: ``pip install "jaxposture[viewer]"``).
+:mod:`.meshes` the geometry drawn; :mod:`.app` serves the viser pages (:mod:`.page`,
+:mod:`.live_page`, :mod:`.replay_page`), imported only where a page is served, so the package
+imports without viser, an optional extra: ``pip install "jaxposture[viewer]"``.
 """
 
 from __future__ import annotations

@@ -108,7 +108,8 @@ class Viewer:
         self._thread: threading.Thread | None = None
         self.server = viser.ViserServer(host=host, port=port, verbose=False)
         self.host, self.port = host, self.server.get_port()
-        self.url = f"http://{'localhost' if host in ('127.0.0.1', 'localhost') else host}:{self.port}"
+        # 0.0.0.0 listens everywhere, this machine included: the URL given is the one that works here.
+        self.url = f"http://{'127.0.0.1' if host in ('0.0.0.0', '', '::') else host}:{self.port}"
         self.lock = threading.RLock()
         self.playing = False
         self.speed = 1.0

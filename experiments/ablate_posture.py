@@ -89,7 +89,12 @@ row("z saturated per joint, c = 1", measure("posture", settings(c=1.0)))
 row("2 sub-steps of the backward pass", measure("posture", settings(m=2)))
 row("avoidance first in the budget", measure("avoidance-first"))
 
-grid = list(itertools.product((0.0, 0.5, 1.0), (0.0, 1.0), (0.0, 4.0), (1, 2), (5.0, 10.0), (1.25, 1.5)))
+# Gains: the shared defaults (Δω 10°, null-space gain 1.5) or gentler ones (5°, 1.25).
+grid = [
+    (*o, *g)
+    for o in itertools.product((0.0, 0.5, 1.0), (0.0, 1.0), (0.0, 4.0), (1, 2))
+    for g in ((10.0, 1.5), (5.0, 1.25))
+]
 results = []
 for a, p, c, m, rotation, gain in grid:
     results.append(((a, p, c, m, rotation, gain), measure("posture", settings(a, p, c, m), rotation, gain)))
@@ -107,7 +112,9 @@ print(
 print("\nWhere the joint speed comes from: the same episodes with every obstacle inactive (nothing to avoid):\n")
 print("| method | mean joint speed [rad/s] |")
 print("|---|---|")
-stacked = {key: replace(s, obstacles=replace(s.obstacles, active=s.obstacles.active & False)) for key, s in stacked.items()}
+stacked = {
+    key: replace(s, obstacles=replace(s.obstacles, active=s.obstacles.active & False)) for key, s in stacked.items()
+}
 for name in ("posture-paper", "posture", "pseudoinverse", "velocity-damper"):
     own = scenarios.build_params(sets["clutter", 7][0].with_controller(method=name))
     base_params = {key: replace(p, settings=own.settings) for key, p in base_params.items()}

@@ -23,7 +23,11 @@ from jaxposture.scenarios import families
 
 parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
 parser.add_argument("--scenes", type=int, default=48, help="scenes per family and arm size (default 48)")
-parser.add_argument("--method", default="posture", help="the method whose failures are read (default posture)")
+parser.add_argument(
+    "--method",
+    default="posture-paper",
+    help="the method whose failures are read (default posture-paper, the paper's steps)",
+)
 args = parser.parse_args()
 
 record = jax.jit(jax.vmap(diagnosis.record, in_axes=(0, None, None)), static_argnums=2)

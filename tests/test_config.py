@@ -17,6 +17,7 @@ import tomllib
 
 import jaxposture as jp
 from jaxposture import config
+from jaxposture.scenarios.schema import controller_defaults
 
 SCENES = Path(jp.__file__).parent / "scenes"
 FIG5 = SCENES / "fig5_static.toml"
@@ -97,11 +98,13 @@ def test_degrees_become_radians():
 def test_missing_controller_keys_take_the_defaults():
     data = good()  # fig6 sets only safe_distance and rotation_step_deg
     resolved = config.parse(data).controller
-    assert set(resolved) == set(config.SCHEMA["controller"])
+    defaults = controller_defaults("posture")  # the shared defaults, posture's own and its settings
+    assert set(resolved) == set(config.SCHEMA["controller"]) | set(jp.METHODS["posture"].setting_names())
     assert resolved["safe_distance"] == 0.3 and resolved["rotation_step_deg"] == 10.0
-    for key, default in config.SCHEMA["controller"].items():
+    for key, default in defaults.items():
         if key not in data["controller"]:
             assert resolved[key] == default, key
+    assert defaults["null_space_gain"] == 1.25 and defaults["follow"] == 0.5  # posture's own
     # The defaults are the package's, converted to file units.
     assert config.SCHEMA["controller"]["max_joint_step_deg"] == pytest.approx(
         math.degrees(jp.DEFAULTS["max_joint_step"])
@@ -111,7 +114,7 @@ def test_missing_controller_keys_take_the_defaults():
 def test_no_controller_table_means_all_defaults():
     data = good()
     del data["controller"]
-    assert config.parse(data).controller == config.SCHEMA["controller"]
+    assert config.parse(data).controller == controller_defaults("posture")
 
 
 def test_with_controller_overrides_and_validates():
@@ -421,7 +424,7 @@ REFUSALS = [
     pytest.param(
         _set("controller", "method", "rrt"),
         "controller.method",
-        "maciejewski-klein, posture, potential-field, pseudoinverse",
+        "maciejewski-klein, posture, posture-paper, potential-field, pseudoinverse",
         id="unknown-method",
     ),
     # polygons
@@ -596,8 +599,9 @@ def test_each_method_takes_its_own_defaults_unless_the_file_sets_them():
     scenario = config.parse(data)
     assert scenario.controller["safe_distance"] == defaults_for("posture")["safe_distance"]
     own_defaults = {name: m.defaults for name, m in METHODS.items() if m.defaults}
-    assert set(own_defaults) == {"potential-field", "maciejewski-klein"}
-    for method, own in own_defaults.items():
+    assert set(own_defaults) == {"potential-field", "maciejewski-klein", "posture"}
+    for method in own_defaults:
+        own = defaults_for(method)
         switched = scenario.with_controller(method=method)
         assert switched.controller["safe_distance"] == pytest.approx(own["safe_distance"])
         assert math.radians(switched.controller["rotation_step_deg"]) == pytest.approx(own["rotation_step"])

@@ -171,7 +171,7 @@ def test_tracking_gives_way_only_where_it_conflicts_with_the_dampers():
 
 
 def test_fig5_episode_is_collision_free():
-    scenario = config.load(ROOT / "configs" / "fig5_static.toml")
+    scenario = config.load(ROOT / "configs" / "fig5_static.toml").with_controller(method="velocity-damper")
     scene, params = config.build_scene(scenario), config.build_params(scenario)
     summary, _ = jax.jit(rollout, static_argnames=("method", "keep_trajectory"))(
         scene, params, method="velocity-damper", keep_trajectory=False

@@ -13,6 +13,7 @@ from _shapes import beside_link_3
 
 import jaxposture as jp
 from jaxposture import compare, config, methods
+from jaxposture.core.qp import DamperSettings
 from jaxposture.planar import damper
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -34,7 +35,7 @@ def test_the_filtered_step_meets_the_dampers_and_tracks(name):
     H = jp.joint_positions(arm, theta)
     target = H[-1]
     next_target = target + 0.1 * right + jnp.array([0.0, -0.02])  # toward the obstacle's side
-    rows, bound = map(np.asarray, rows_of(arm, theta, vertices, active, params))
+    rows, bound = map(np.asarray, rows_of(arm, theta, vertices, active, params, DamperSettings()))  # the filter's
     _, raw = step(arm, vertices, active, theta, target, next_target, params, method=name)
     _, safe = step(arm, vertices, active, theta, target, next_target, params, method=name + "+damper")
     J = np.asarray(jp.jacobian(arm, theta))

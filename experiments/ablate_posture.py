@@ -7,7 +7,7 @@ experiments/choose_defaults.py and experiments/diagnose_posture.py; not the comp
 Every row is the posture method with jaxposture.core.posture_settings.PostureSettings and gains
 (d_s stays the scenes' 0.7; the joint-step bound 2°): first the paper ("posture-paper"), each option alone and
 "avoidance-first" (jaxposture.planar.posture.avoidance_first_velocity, registered here); then the
-grid over every combination, whose best overall row (ties: the slower joints) is what
+grid over every combination; its best row with distance_exponent 0 (see below) is what
 jaxposture.methods registers as "posture". Prints success (collision-free, tracking within 1e-3 of
 the arm's length) per family and overall, the median of the per-episode maximum tracking error
 over the arm's length, and the mean joint speed (fastest joint, over steps and episodes).
@@ -121,5 +121,14 @@ for name in ("posture-paper", "posture", "pseudoinverse", "velocity-damper"):
     gains = jp.methods.defaults_for(name)
     speed = measure(name, own.settings, math.degrees(gains["rotation_step"]), gains["null_space_gain"])[3]
     print(f"| {name} | {speed:.2f} |", flush=True)
+# The registered choice: the best row with p = 0 (p > 0 multiplies the escape of a link inside an
+# obstacle by up to 20, past half a turn, and the link of tests/test_recovery.py stays inside);
+# ties go to fewer passes, then no clip, then slower joints.
+chosen = min((r for r in results if r[0][1] == 0.0), key=lambda r: (-r[1][1], r[0][3], r[0][2], r[1][3]))
+a, p, c, m, rotation, gain = chosen[0]
+print(
+    f"chosen (p = 0): follow={a:g}, joint_clip={c:g}, substeps={m}, "
+    f"rotation_step={rotation:g}°, null_space_gain={gain:g}"
+)
 registered = jp.methods.get("posture")
 print(f"registered as posture: {registered.settings}, {registered.defaults}")

@@ -246,7 +246,7 @@ def _zero_velocity(arm, theta, obstacles, active, end_effector_motion, params):
 
 
 # The posture method's own defaults, chosen on the held test set by experiments/ablate_posture.py
-# (docs/diagnosis.md#the-ablation); "posture-paper" keeps the shared defaults and the paper's steps.
+# (docs/diagnosis.md#making-the-principle-win); "posture-paper" keeps the shared defaults and the paper's steps.
 POSTURE_DEFAULTS: dict[str, float] = {"rotation_step": math.radians(5.0), "null_space_gain": 1.25}
 POSTURE_SETTINGS = PostureSettings(follow=0.5)  # distance_exponent 0: see docs/diagnosis.md
 

@@ -15,7 +15,7 @@ from .progress import Bar, add_quiet
 
 
 def _defeat_figures(folder: Path, lost: dict, seed: int, links: int, steps: int) -> None:
-    """For each family, one scene where the paper's method loses, drawn under it and the winner."""
+    """For each family, one scene where posture loses, drawn under it and the winner."""
     from .. import plotting
 
     for family, case in lost.items():
@@ -82,7 +82,7 @@ def command(args: argparse.Namespace) -> int:
     for family, case in lost.items():
         if case is not None:
             print(
-                f"{family}: the paper's method fails on {family}-{args.links}-{seed + case[0]}, "
+                f"{family}: posture fails on {family}-{args.links}-{seed + case[0]}, "
                 f"where {case[1]} succeeds"
             )
     print(f"wrote {out}/")

@@ -81,10 +81,7 @@ def command(args: argparse.Namespace) -> int:
     print(table, end="")
     for family, case in lost.items():
         if case is not None:
-            print(
-                f"{family}: posture fails on {family}-{args.links}-{seed + case[0]}, "
-                f"where {case[1]} succeeds"
-            )
+            print(f"{family}: posture fails on {family}-{args.links}-{seed + case[0]}, where {case[1]} succeeds")
     print(f"wrote {out}/")
     return 0
 

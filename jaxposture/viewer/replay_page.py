@@ -89,6 +89,7 @@ class ReplayViewer(Viewer):
             with self.lock:
                 if self.playing:
                     self.position, done = self.replay.advance(self.position, now - last, self.speed)
+                    self._draw()  # the last frame is shown before playback reads as stopped
                     self.playing = not done
             last = now
             self._draw()

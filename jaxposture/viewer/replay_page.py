@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import threading
 import time
 
 import numpy as np
@@ -52,11 +53,12 @@ class ReplayViewer(Viewer):
                 )
             )
         self.position = 0.0
+        self._echo = None  # the thread moving the timeline itself (viser calls back in that thread at once)
         with gui.add_folder("Replay"):
             self.play_button = gui.add_button_group("playback", ("play", "pause"))
             self.play_button.on_click(lambda event: self.press(event.target.value))
             self.timeline = gui.add_slider("step", 0, replay.num_states - 1, 1, 0)
-            self.timeline.on_update(lambda _: self.seek(self.timeline.value))
+            self.timeline.on_update(self._timeline_moved)
             self.speed_slider = gui.add_slider("speed [× real time]", 0.1, 4.0, 0.1, 1.0)
             self.speed_slider.on_update(lambda _: setattr(self, "speed", float(self.speed_slider.value)))
         self.readout = gui.add_html("")
@@ -74,6 +76,10 @@ class ReplayViewer(Viewer):
                 self.playing = True
             else:
                 self.playing = False
+
+    def _timeline_moved(self, _event) -> None:
+        if self._echo != threading.get_ident():  # not the server's own move of the timeline
+            self.seek(self.timeline.value)
 
     def seek(self, step: float) -> None:
         """Show state ``step`` (the timeline slider moved)."""
@@ -95,8 +101,11 @@ class ReplayViewer(Viewer):
             self._draw()
 
     def _draw(self) -> None:
-        with self.lock:
-            frame = self.replay.frame(self.position)
+        with self.lock:  # held throughout: a stale frame drawn late would move the timeline back
+            self._draw_frame()
+
+    def _draw_frame(self) -> None:
+        frame = self.replay.frame(self.position)
         if frame.step == self._shown:
             return
         self._shown = frame.step
@@ -107,7 +116,11 @@ class ReplayViewer(Viewer):
             for j, centre, mesh in self.obstacles:  # obstacles translate: follow the first vertex
                 mesh.position = meshes.lift(centre + frame.obstacles[j][0] - self.replay.arrays["obstacles"][0, j, 0])
             if int(self.timeline.value) != frame.step:
-                self.timeline.value = frame.step
+                self._echo = threading.get_ident()
+                try:
+                    self.timeline.value = frame.step
+                finally:
+                    self._echo = None
             ds = self.replay.metrics.get("safe_distance", 0.0) or 0.0
             self.readout.content = (
                 "<div style='font-size:0.85em;line-height:1.5'>"

@@ -18,6 +18,7 @@ import dataclasses
 import functools
 import itertools
 import math
+import os
 from typing import Any, Callable
 
 import jax
@@ -158,6 +159,30 @@ def _gather(tree: Any) -> Any:
     return jax.tree.map(np.asarray, tree)
 
 
+MEMORY_SHARE = 0.25  # of the devices' memory (or this host's available memory) one compiled call may use
+
+
+def program_bytes(compiled: Any) -> int:
+    """Peak bytes of a compiled program by XLA's memory analysis: arguments, outputs and temporaries."""
+    m = compiled.memory_analysis()
+    m = m[0] if isinstance(m, (list, tuple)) else m
+    return int(m.argument_size_in_bytes + m.output_size_in_bytes + m.temp_size_in_bytes)
+
+
+def available_bytes(mesh: Mesh | None = None) -> int:
+    """Memory the mesh's devices have: each accelerator's own limit, or this host's available memory (CPU)."""
+    devices = list(mesh.devices.flat) if mesh is not None else jax.local_devices()
+    stats = devices[0].memory_stats() if devices[0].platform != "cpu" else None
+    if stats and "bytes_limit" in stats:
+        return int(stats["bytes_limit"]) * len(devices)
+    try:
+        with open("/proc/meminfo") as f:
+            info = {line.split(":")[0]: line.split()[1] for line in f}
+        return int(info["MemAvailable"]) * 1024
+    except (OSError, KeyError, ValueError):
+        return os.sysconf("SC_PAGE_SIZE") * os.sysconf("SC_PHYS_PAGES")
+
+
 def batch_rollout(
     scene: Scene,
     params: ControllerParams,
@@ -177,8 +202,10 @@ def batch_rollout(
         leading batch axis of a common size B.
       method: null-space method (static).  keep_trajectory: also return per-step records
         (memory B × T); the default keeps only the :class:`Summary` per episode.
-      chunk_size: episodes per compiled call (default: all of B); rounded up to a multiple of
-        the device count.  mesh: devices to shard each chunk over (default: all devices).
+      chunk_size: episodes per compiled call, rounded up to a multiple of the device count;
+        by default all of B, or as many as use at most :data:`MEMORY_SHARE` of the devices'
+        memory by XLA's own account of the program (:func:`program_bytes`).
+      mesh: devices to shard each chunk over (default: all devices).
       progress: called as ``progress(done, total)`` after each chunk.
     """
     total = batch_size(scene, scene_axes)
@@ -193,11 +220,23 @@ def batch_rollout(
     chunk = total if chunk_size is None else min(chunk_size, total)
     chunk = math.ceil(chunk / devices) * devices
     fn = compiled_rollout(method, keep_trajectory, _hashable_axes(scene_axes), _hashable_axes(params_axes))
+
+    def program(chunk):
+        s = place(_take(scene, scene_axes, 0, chunk, total), scene_axes, mesh)
+        p = place(_take(params, params_axes, 0, chunk, total), params_axes, mesh)
+        return fn.lower(s, p).compile()
+
+    run = program(chunk)
+    if chunk_size is None:  # chunked automatically: one call may use a share of the memory
+        need, budget = program_bytes(run), MEMORY_SHARE * available_bytes(mesh)
+        if need > budget:
+            chunk = max(devices, int(chunk * budget / need) // devices * devices)
+            run = program(chunk)
     parts = []
     for start in range(0, total, chunk):
         s = place(_take(scene, scene_axes, start, chunk, total), scene_axes, mesh)
         p = place(_take(params, params_axes, start, chunk, total), params_axes, mesh)
-        out = _gather(fn(s, p))
+        out = _gather(run(s, p))
         keep = min(chunk, total - start)
         parts.append(jax.tree.map(lambda x, keep=keep: x[:keep], out))
         if progress is not None:

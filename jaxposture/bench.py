@@ -16,7 +16,7 @@ import numpy as np
 
 from . import scenarios
 from .arms import clearance
-from .batch import compiled_rollout, device_mesh, place
+from .batch import compiled_rollout, device_mesh, place, program_bytes
 from .core import compiling
 from .scenarios import Scenario
 from .scene import Scene
@@ -64,6 +64,19 @@ def throughput(scenario: Scenario, batch: int, steps: int, method: str = "postur
         "compile_s": compile_s,
         "arm_steps_per_s": batch * steps / seconds,
     }
+
+
+def memory_per_arm(scenario: Scenario, batch: int, steps: int, method: str = "posture") -> dict:
+    """Peak bytes per arm of the batched rollout, by XLA's account of the compiled program
+    (:func:`jaxposture.batch.program_bytes`), without and with the per-step trajectory."""
+    scenario = dataclasses.replace(scenario, steps=steps)
+    scene = batched_scene(scenarios.build_scene(scenario), batch)
+    params = scenarios.build_params(scenario)
+    out = {}
+    for keep, key in ((False, "bytes_per_arm"), (True, "bytes_per_arm_with_trajectory")):
+        compiled = compiled_rollout(method, keep, _SCENE_AXES, None).lower(scene, params).compile()
+        out[key] = program_bytes(compiled) / batch
+    return out
 
 
 def step_latency(scenario: Scenario, calls: int = 2000) -> dict:

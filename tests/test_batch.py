@@ -55,6 +55,23 @@ def test_parameter_batch_equals_a_loop_and_chunks_equal_one_call(short):
         np.testing.assert_allclose(a, b, atol=1e-9)
 
 
+def test_a_batch_too_big_for_memory_is_chunked_automatically(short, monkeypatch):
+    """With a memory budget of a third of what one call of all 6 needs, the batch streams through
+    in chunks (none given), with the same results as one call."""
+    scene = config.build_scene(short, jnp.float64)
+    g = batch.grid(config.build_params(short, jnp.float64), safe_distance=[0.1, 0.3, 0.6], rotation_step=[0.1, 0.2])
+    whole, _ = batch.batch_rollout(scene, g, keep_trajectory=True)
+    need = []
+    real = batch.program_bytes
+    monkeypatch.setattr(batch, "program_bytes", lambda c: need.append(real(c)) or need[-1])
+    monkeypatch.setattr(batch, "available_bytes", lambda mesh=None: need[0] / 3 / batch.MEMORY_SHARE)
+    calls = []
+    chunked, _ = batch.batch_rollout(scene, g, keep_trajectory=True, progress=lambda done, total: calls.append(done))
+    assert len(calls) >= 3 and calls[-1] == 6, calls
+    for a, b in zip(whole, chunked):
+        np.testing.assert_allclose(a, b, atol=1e-9)
+
+
 def test_scene_batch_of_a_family_equals_a_loop(short):
     # Drawn at the shape of the short Fig. 6 scene (9 links, 2 polygons of ≤ 4 vertices, 60 steps),
     # so the loop runs the file's one single-rollout program.

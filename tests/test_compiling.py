@@ -84,3 +84,17 @@ def test_in_a_fresh_process_the_package_jits_pass_the_option_and_start_nothing_a
     assert out.returncode == 0, out.stderr[-2000:]
     if "does not know" in out.stdout:
         pytest.skip("this XLA does not know xla_cpu_use_fusion_emitters")
+
+
+def test_the_options_apply_per_backend(monkeypatch):
+    """The CPU emitter option goes only to CPU compiles: a GPU (or TPU) keeps XLA's defaults."""
+    from jaxposture.core import compiling
+
+    monkeypatch.delenv(compiling.ENV, raising=False)
+    compiling._known.cache_clear()
+    try:
+        assert compiling.compiler_options() == {"xla_cpu_use_fusion_emitters": False}  # this machine: CPU
+        monkeypatch.setattr(compiling.jax, "default_backend", lambda: "gpu")
+        assert compiling.compiler_options() is None
+    finally:
+        compiling._known.cache_clear()  # the suite's own setting is read again

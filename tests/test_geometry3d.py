@@ -315,9 +315,10 @@ def test_signed_distance_and_fast_paths(cases):
     np.testing.assert_allclose(np.linalg.norm(out["sn"], axis=1), 1, atol=1e-12)
     np.testing.assert_allclose(out["sh"] - out["sk"], out["sd"][:, None] * out["sn"], atol=ATOL64)
     assert np.all(point_segment_distance(out["sh"], p0, p1) <= ATOL64)
-    # The fast paths: the same distance and normal; h the same where separated, else inside both.
+    # The fast paths: escape_terms the same distance and normal; h the same where separated, else
+    # inside both; signed_distance (the unrolled kernel, spatial/contact.py) the same but for rounding.
     np.testing.assert_array_equal(out["ed"], out["sd"])
-    np.testing.assert_array_equal(out["sdd"], out["sd"])
+    np.testing.assert_allclose(out["sdd"], out["sd"], atol=1e-12, rtol=0)
     np.testing.assert_array_equal(out["en"], out["sn"])
     positive = out["sd"] > 0
     np.testing.assert_array_equal(out["eh"][positive], out["sh"][positive])
@@ -615,3 +616,34 @@ def test_known_values():
     assert out["d"] == 0 and out["h"][0] == 1  # the middle of the part inside
     out = outputs([1.0, 0.3, 0.6], [1.0, 0.3, 0.6])  # a point inside, nearest the y = 0 face
     np.testing.assert_allclose([out["ed"], *out["eh"], *out["en"]], [-0.3, 1, 0.3, 0.6, 0, -1, 0], atol=1e-15)
+
+
+def test_the_posture_kernel_gives_escape_terms_values(cases):
+    """spatial.contact.turning_terms (the unrolled kernel the posture method runs) against
+    escape_terms (checked against fcl and brute force above): the same distance, lever and
+    Eq. 23 moments, but for rounding; the lever where the closest point is unique."""
+    from jaxposture.spatial import contact
+
+    p0, p1, polyhedra, shapes, out = cases
+    n = 1024
+    tilt = np.random.default_rng(5).normal(size=(n, 3))
+    tilt /= np.linalg.norm(tilt, axis=1, keepdims=True)
+    batch = as_dtype(g.pad_polyhedra(polyhedra[:n], **PAD), np.float64)
+    d, lever, m1, m2, den = (
+        np.asarray(x)
+        for x in jax.jit(jax.vmap(contact.turning_terms))(
+            jnp.asarray(p0[:n]), jnp.asarray(p1[:n]), batch, jnp.asarray(tilt)
+        )
+    )
+    s = p1[:n] - p0[:n]
+    ok = np.linalg.norm(s, axis=1) > 0  # (a point has no moment: the rows below skip it)
+    s, p0, p1, d, lever, m1, m2, den = (x[ok] for x in (s, p0[:n], p1[:n], d, lever, m1, m2, den))
+    out = {key: out[key][:n][ok] for key in ("ed", "en", "eh", "sd")}
+    moment = np.cross(s, out["en"]) / np.linalg.norm(s, axis=1, keepdims=True)
+    np.testing.assert_allclose(d, out["ed"], atol=1e-12, rtol=0)
+    np.testing.assert_allclose(m1 / den, moment[:, 2], atol=1e-9, rtol=0)
+    np.testing.assert_allclose(m2 / den, np.sum(tilt[ok] * moment, axis=1), atol=1e-9, rtol=0)
+    unique = (out["sd"] > 0) & (kinds(n)[ok] != 5)
+    expected = np.linalg.norm(p1 - out["eh"], axis=1) / np.linalg.norm(s, axis=1)
+    np.testing.assert_allclose(lever[unique], expected[unique], atol=1e-9, rtol=0)
+    assert unique.sum() > 300 and (out["sd"] < 0).sum() > 100

@@ -23,7 +23,7 @@ def command(args: argparse.Namespace) -> int:
     batches = [args.batch] if args.batch else list(bench.DEFAULT_BATCHES)
     rows = []
     loop_arms = min(16, max(batches))
-    with Bar(len(batches) + 2, "bench", "stage", args.quiet) as bar:  # each batch, the latency, the loop
+    with Bar(len(batches) + 3, "bench", "stage", args.quiet) as bar:  # each batch, latency, loop, memory
         for b in batches:
             bar.say(f"batch {b}: compiling and timing {args.steps} steps")
             rows.append(bench.throughput(scenario, b, args.steps))
@@ -34,6 +34,9 @@ def command(args: argparse.Namespace) -> int:
         bar.say(f"Python loop over {loop_arms} arms")
         loop = bench.python_loop(scenario, loop_arms, min(args.steps, 25))
         bar.update_to(len(rows) + 2)
+        bar.say("memory per arm")
+        memory = bench.memory_per_arm(scenario, max(batches), args.steps)
+        bar.update_to(len(rows) + 3)
     device = jax_device()
     print(
         f"{scenario.name}: {scenario.lengths.size} links, {len(scenario.obstacles)} obstacles, float32, "
@@ -49,6 +52,11 @@ def command(args: argparse.Namespace) -> int:
     print(
         f"one jitted posture_step from Python: median {latency['step_latency_us']:.0f} µs, "
         f"p90 {latency['step_latency_p90_us']:.0f} µs"
+    )
+    print(
+        f"memory per arm at batch {max(batches)} (XLA's account of the program, {args.steps} steps): "
+        f"{memory['bytes_per_arm'] / 1024:.1f} KiB, {memory['bytes_per_arm_with_trajectory'] / 1024:.1f} KiB "
+        "with the trajectory"
     )
     if args.figure:
         from .. import plotting
@@ -70,6 +78,7 @@ def command(args: argparse.Namespace) -> int:
                     "arm_steps_per_s": last["arm_steps_per_s"],
                     "compile_s": last["compile_s"],
                     **latency,
+                    **memory,
                     "loop_arm_steps_per_s": loop["arm_steps_per_s"],
                     "device": device,
                     "rows": rows,

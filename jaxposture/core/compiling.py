@@ -18,7 +18,8 @@ from typing import Any, Callable
 
 import jax
 
-_OPTIONS = {"xla_cpu_use_fusion_emitters": False}  # CPU only; other backends ignore it
+_BY_BACKEND = {"cpu": {"xla_cpu_use_fusion_emitters": False}}  # per backend: GPU and TPU keep XLA's defaults
+_OPTIONS = _BY_BACKEND["cpu"]
 XLA_FLAG = " ".join(f"--{k}={str(v).lower()}" for k, v in _OPTIONS.items())  # the same, for XLA_FLAGS
 ENV = "JAXPOSTURE_XLA_EMITTERS"
 
@@ -33,21 +34,23 @@ def use_default_emitters() -> bool:
 
 def compiler_options() -> dict[str, Any] | None:
     """The ``compiler_options`` the package's own jits pass to XLA (a fresh dict), or None for
-    XLA's defaults.
+    XLA's defaults: on CPU the elemental emitters; on other backends (GPU, TPU) none.
 
     Checked once per process, by compiling a one-operation program with them (this initialises
     JAX's backend, so it is called at the first compile, never at import).
     """
-    return None if not _known() else dict(_OPTIONS)
+    backend = jax.default_backend()
+    return dict(_BY_BACKEND[backend]) if _known(backend) else None
 
 
 @functools.cache
-def _known() -> bool:
-    """Whether the package's options apply: not refused by the environment, known to this XLA."""
-    if use_default_emitters():
+def _known(backend: str) -> bool:
+    """Whether the package's options apply on ``backend``: it has some, the environment does not
+    refuse them, and this XLA knows them."""
+    if use_default_emitters() or backend not in _BY_BACKEND:
         return False
     try:
-        jax.jit(lambda x: x + 1, compiler_options=_OPTIONS).lower(1.0).compile()
+        jax.jit(lambda x: x + 1, compiler_options=_BY_BACKEND[backend]).lower(1.0).compile()
     except Exception:  # noqa: BLE001 - an XLA without the option (its error type varies by version)
         return False
     return True

@@ -48,6 +48,7 @@ import numpy as np
 from ..core.hull import convex_hull_faces, np_cross
 from ..core.numerics import safe_inverse, safe_sqrt
 from ..core.pytree import pytree_dataclass
+from .contact import contact
 
 Array = jax.Array
 
@@ -418,8 +419,24 @@ def signed_segment_polyhedron_distance(
 
 def signed_distance(p0: Array, p1: Array, polyhedron: Polyhedron) -> Array:
     """() the signed distance of :func:`signed_segment_polyhedron_distance` alone (no second
-    pass, no witnesses): what clearance checks need."""
+    pass, no witnesses): what clearance checks need, by the unrolled kernel
+    (:func:`jaxposture.spatial.contact.contact`), with the derivatives of the array form."""
     _check(p0, p1, polyhedron)
+    return _signed_distance(p0, p1, polyhedron)
+
+
+@jax.custom_jvp
+def _signed_distance(p0, p1, polyhedron):
+    c = contact(_xyz(p0), _xyz(p1), polyhedron)
+    return jnp.where(c.separation > 0, safe_sqrt(c.squared), c.separation)
+
+
+@_signed_distance.defjvp
+def _signed_distance_jvp(primals, tangents):  # differentiating the unrolled kernel compiles for minutes
+    return _signed_distance(*primals), jax.jvp(_signed_distance_arrays, primals, tangents)[1]
+
+
+def _signed_distance_arrays(p0, p1, polyhedron):
     p0, p1 = _xyz(p0), _xyz(p1)
     h, k = _closest_pair(p0, p1, polyhedron)
     separation, _ = _separating_axis(p0, p1, polyhedron)
@@ -433,6 +450,9 @@ def escape_terms(p0: Array, p1: Array, polyhedron: Polyhedron) -> tuple[Array, A
     As :func:`signed_segment_polyhedron_distance` where separated. Overlapping, h is a common
     point (the middle of the part of the segment inside) rather than the deepest point, and the
     normal is the escape axis; this skips that function's second pass, which control does not need.
+    The posture method itself takes the same values from the unrolled kernel
+    (:func:`jaxposture.spatial.contact.turning_terms`); this array form stays for the baselines,
+    whose second derivatives (the potential field's gradient, differentiated) it keeps small.
     """
     _check(p0, p1, polyhedron)
     p0, p1 = _xyz(p0), _xyz(p1)

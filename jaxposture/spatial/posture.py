@@ -29,6 +29,7 @@ from ..core.numerics import safe_norm, safe_normalize, safe_sqrt, wrap_angle
 from ..core.params import ControllerParams
 from ..core.posture_settings import clip_joints, posture_settings, scheduled_closeness
 from ..core.pytree import replace
+from . import contact
 from .geometry import escape_terms
 from .kinematics import SpatialArm, direction, frames, joint_angles
 
@@ -101,6 +102,7 @@ def escape_angles(
     rotation_step: jax.Array,
     distance: PairTerms,
     distance_exponent: jax.Array | None = None,
+    rows: contact.Rows | None = None,
 ) -> tuple[jax.Array, jax.Array]:
     """Δθ̃_igj of Eq. (23) for one link against every obstacle, and the distances d_ij.
 
@@ -114,22 +116,81 @@ def escape_angles(
       distance: the per-pair function (module docstring).
       distance_exponent: () p of :class:`~jaxposture.core.posture_settings.PostureSettings`
         (Δω scheduled by distance); None is Eq. 23.
+      rows: the obstacles' :func:`jaxposture.spatial.contact.rows` (P, ...), when the caller made
+        them once for all its links; only for the default ``distance``.
 
     Returns:
       (P, 2) escape angles [rad], columns g = 1, 2, and (P,) signed distances d_ij.
     """
-    proximal = pivot - orientation
-    terms = jax.vmap(distance, in_axes=(None, None, 0))(proximal, pivot, obstacles)
-    dist, h, normal = (x.astype(orientation.dtype) for x in terms)  # the arm's dtype throughout
+    if distance is escape_terms:  # the same values by the unrolled kernel (see _fast_pair)
+        rows = jax.vmap(contact.rows)(obstacles) if rows is None else rows
+
+        def pair(obstacle, row, on):
+            return _fast_pair(
+                pivot, orientation, axis, obstacle, row, on, radius, safe_distance, rotation_step, distance_exponent
+            )
+
+        angles, d = jax.vmap(pair)(obstacles, rows, active)
+    else:
+
+        def pair(obstacle, on):
+            return _pair(
+                distance,
+                pivot,
+                orientation,
+                axis,
+                obstacle,
+                on,
+                radius,
+                safe_distance,
+                rotation_step,
+                distance_exponent,
+            )
+
+        angles, d = jax.vmap(pair)(obstacles, active)
+    return angles, jnp.where(active, d, jnp.inf)
+
+
+def _pair(distance, pivot, orientation, axis, obstacle, active, radius, safe_distance, rotation_step, exponent):
+    """(2,) Eq. 23's escape angles of the link against one obstacle, and () d_ij."""
+    dist, h, normal = (x.astype(orientation.dtype) for x in distance(pivot - orientation, pivot, obstacle))
     d = dist - radius
-    lever = safe_norm(pivot[None, :] - h)
-    grad = jax.vmap(scaled_gradient, in_axes=(None, 0, 0, None))(orientation, lever, normal, axis)
+    lever = safe_norm(pivot - h)
+    grad = scaled_gradient(orientation, lever, normal, axis)
     # Eq. (23); departs for d < 0 (penetration), as the planar code: the factor is held at 1.
     closeness = 1.0 - (jnp.maximum(d, 0.0) / safe_distance) ** 2
-    closeness = scheduled_closeness(closeness, d, safe_distance, distance_exponent)
+    closeness = scheduled_closeness(closeness, d, safe_distance, exponent)
     near = (d < safe_distance) & active
-    angles = jnp.where(near[:, None], grad * (closeness * rotation_step)[..., None], 0.0)
-    return angles, jnp.where(active, d, jnp.inf)
+    return jnp.where(near, grad * (closeness * rotation_step), 0.0), d
+
+
+@jax.custom_jvp
+def _fast_pair(pivot, orientation, axis, obstacle, rows, active, radius, safe_distance, rotation_step, exponent):
+    """:func:`_pair` with escape_terms, by the unrolled kernel (:func:`jaxposture.spatial.contact.turning_terms`).
+
+    Its derivatives are those of :func:`_pair` (the custom JVP): differentiating the unrolled
+    kernel itself would compile for minutes.
+    """
+    terms = contact.turning_terms(pivot - orientation, pivot, rows, axis)
+    dist, lever, m1, m2, den = (x.astype(orientation.dtype) for x in terms)
+    d = dist - radius
+    closeness = 1.0 - (jnp.maximum(d, 0.0) / safe_distance) ** 2
+    closeness = scheduled_closeness(closeness, d, safe_distance, exponent)
+    near = (d < safe_distance) & active
+    # Eq. (23) as scaled_gradient writes it, -2 (s/l²) a_g·(O × n̂) with s = lever l, times its
+    # factor. Both angles in one complex division: XLA copies the contact kernel into every
+    # consumer, so one output computes it once where two would twice.
+    rate = -2.0 * lever * closeness * rotation_step
+    angles = jax.lax.complex(jnp.where(near, rate * m1, 0.0), jnp.where(near, rate * m2, 0.0))
+    angles = angles / jax.lax.complex(jnp.where(near, den, 1.0), jnp.zeros_like(den))
+    return jnp.stack([jnp.real(angles), jnp.imag(angles)]), d
+
+
+@_fast_pair.defjvp
+def _fast_pair_jvp(primals, tangents):  # the rows are a function of the obstacle: skipped
+    drop = lambda x: x[:4] + x[5:]  # noqa: E731
+    _, out_tangents = jax.jvp(lambda *args: _pair(escape_terms, *args), drop(primals), drop(tangents))
+    return _fast_pair(*primals), out_tangents
 
 
 def compromise(angles: jax.Array) -> jax.Array:
@@ -199,6 +260,7 @@ def desired_orientations(
     exponent = None if settings is None else settings.distance_exponent
     follow = None if settings is None else settings.follow
     z = jnp.array([0.0, 0.0, 1.0], theta.dtype)
+    rows = jax.vmap(contact.rows)(obstacles) if distance is escape_terms else None  # once, not per link
 
     def backward(motion, link):
         # One link of the backward pass, i = n … 3 (Eqs. 4–6, 23–25).
@@ -215,7 +277,7 @@ def desired_orientations(
         axis = tilt_axis(orientation, reference)
         angles, d = escape_angles(
             pivot, orientation, axis, obstacles, active, arm.radius, params.safe_distance, step,
-            distance, exponent,
+            distance, exponent, rows,
         )  # fmt: skip
         rotation = compromise(angles)  # Eq. (24)
         # Eq. (25): R(Δθ̃_i1, Δθ̃_i2) acts on the absolute angles of the link direction, i.e.

@@ -1,0 +1,245 @@
+"""The segment–polyhedron contact kernel that control and clearance run, written for speed.
+
+The same exact method as :mod:`jaxposture.spatial.geometry` (its module docstring), but written as
+the planar kernel is (:func:`jaxposture.planar.geometry._contact`): every loop over the features
+is unrolled in Python and every quantity is a scalar per feature, so under ``jax.vmap`` XLA fuses
+the pair into a few elementwise kernels over the batch, with no reduction over a tiny axis and no
+gather. The array form in ``geometry`` ran 560 ns per pair on CPU (argmin, then a gather, per pair);
+this runs about 30 (``python experiments/profile3d.py``).
+
+Only running values are carried through the candidates: the best squared gap as a fraction
+(numerator, denominator; the common perpendicular's gap is carried as |m|² (h - k), m = s × e,
+and compared by cross-multiplying, so the loop divides by nothing that depends on the pair),
+the winner's segment parameter as a fraction, and its gap h - k up to a positive scale. Nothing
+is rebuilt from an index afterwards.
+"""
+
+from __future__ import annotations
+
+from typing import NamedTuple
+
+import jax
+import jax.numpy as jnp
+
+from ..core.numerics import safe_inverse, safe_sqrt
+
+Array = jax.Array
+
+
+class Contact(NamedTuple):
+    """What one segment and one polyhedron give control and clearance (all ()-shaped but where named).
+
+    squared: the squared distance when they miss, as best_num / best_den.
+    tau: the closest point's parameter on the segment, h = p0 + tau (p1 - p0).
+    gap: (3,) a positive multiple of h - k for the closest pair (a triple of ()).
+    separation: the largest separating-axis gap (> 0 separated; else minus the exact depth).
+    axis: (3,) its unit axis, from the polyhedron toward the segment (a triple of ()).
+    """
+
+    squared: Array
+    tau: Array
+    gap: tuple[Array, Array, Array]
+    separation: Array
+    axis: tuple[Array, Array, Array]
+
+
+class Rows(NamedTuple):
+    """What one polyhedron alone gives the kernel, made once per control step (:func:`rows`), not
+    per pair: inside the backward pass's loop over links it would be recomputed for every link."""
+
+    vertices: Array  # (V, 3)
+    starts: Array  # (E, 3) edge start points
+    edges: Array  # (E, 3) edge vectors
+    edge_inv_sq: Array  # (E,) 1 / |e|²
+    normals: Array  # (F, 3) outward unit normals
+    offsets: Array  # (F,) n · (a point of the face)
+    cosines: Array  # (F, F) n_h · n_g, exactly 1 for a face and its padding copies
+    directions: Array  # (D, 3) edge directions
+    scale: Array  # () the largest vertex coordinate, for the noise floor
+
+
+def rows(polyhedron) -> Rows:
+    """The :class:`Rows` of one Polyhedron (vmap it for (P, ...) leaves)."""
+    n = polyhedron.normals
+    same = jnp.all(n[:, None, :] == n[None, :, :], axis=-1)
+    starts = polyhedron.edges[:, 0]
+    edges = polyhedron.edges[:, 1] - starts
+    return Rows(
+        vertices=polyhedron.vertices,
+        starts=starts,
+        edges=edges,
+        edge_inv_sq=safe_inverse(jnp.sum(edges * edges, axis=-1)),
+        normals=n,
+        offsets=jnp.sum(n * polyhedron.face_points, axis=-1),
+        cosines=jnp.where(same, 1.0, n @ n.T),
+        directions=polyhedron.edge_directions,
+        scale=jnp.max(jnp.abs(polyhedron.vertices)),
+    )
+
+
+def _features(r: Rows):
+    """The rows as lists of scalars (one per vertex, edge, face, direction)."""
+    triples = lambda x: [(x[i, 0], x[i, 1], x[i, 2]) for i in range(x.shape[0])]  # noqa: E731
+    return triples(r.vertices), triples(r.starts), triples(r.edges), triples(r.normals), triples(r.directions)
+
+
+def _dot(a, b):
+    return a[0] * b[0] + a[1] * b[1] + a[2] * b[2]
+
+
+def _cross(a, b):
+    return (a[1] * b[2] - a[2] * b[1], a[2] * b[0] - a[0] * b[2], a[0] * b[1] - a[1] * b[0])
+
+
+def _sub(a, b):
+    return (a[0] - b[0], a[1] - b[1], a[2] - b[2])
+
+
+def contact(p0, p1, polyhedron, clip: bool = False):
+    """The :class:`Contact` of the segment [p0, p1] (triples of ()) and one Polyhedron (or its
+    :class:`Rows`, made once for many segments).
+
+    With ``clip``, also (meet, enter, leave): the Cyrus-Beck clip of the segment by the face
+    planes, the part inside being tau in [enter, leave] (meet: enter <= leave).
+    """
+    r = polyhedron if isinstance(polyhedron, Rows) else rows(polyhedron)
+    vertices, starts, edges, normals, directions = _features(r)
+    offsets = [r.offsets[f] for f in range(len(normals))]
+    s = _sub(p1, p0)
+    s_sq = _dot(s, s)
+    s_inv_sq = safe_inverse(s_sq)
+    one = jnp.ones_like(s_sq)
+    zero = jnp.zeros_like(s_sq)
+    # Running best: squared gap num / den, tau num / den, gap direction.
+    state = None
+
+    def offer(state, num, den, t_num, t_den, g, valid=None):
+        if state is None:
+            return (num, den, t_num, t_den, g)
+        b_num, b_den, bt_num, bt_den, bg = state
+        better = num * b_den < b_num * den
+        if valid is not None:
+            better = better & valid
+        pick = lambda x, y: jnp.where(better, x, y)  # noqa: E731
+        return (pick(num, b_num), pick(den, b_den), pick(t_num, bt_num), pick(t_den, bt_den), tuple(map(pick, g, bg)))
+
+    # Each vertex onto the segment.
+    for v in vertices:
+        w = _sub(v, p0)
+        t = jnp.clip(_dot(w, s) * s_inv_sq, 0.0, 1.0)
+        g = (t * s[0] - w[0], t * s[1] - w[1], t * s[2] - w[2])
+        state = offer(state, _dot(g, g), one, t, one, g)
+    for j, (a, e) in enumerate(zip(starts, edges)):
+        e_inv_sq = r.edge_inv_sq[j]
+        # Each segment end onto the edge.
+        for end, t_end in ((p0, zero), (p1, one)):
+            q = _sub(end, a)
+            t = jnp.clip(_dot(q, e) * e_inv_sq, 0.0, 1.0)
+            g = (q[0] - t * e[0], q[1] - t * e[1], q[2] - t * e[2])
+            state = offer(state, _dot(g, g), one, t_end, one, g)
+        # The common perpendicular of the two lines, m = s × e (|m|², not |s|²|e|² - (s·e)²,
+        # which cancels near parallel): valid when both feet are inside, 0 <= num <= |m|².
+        m = _cross(s, e)
+        mm = _dot(m, m)
+        w = _sub(a, p0)
+        tau_num = _dot(_cross(w, e), m)
+        t_num = _dot(_cross(w, s), m)
+        valid = (mm > 0) & (tau_num >= 0) & (tau_num <= mm) & (t_num >= 0) & (t_num <= mm)
+        # Its gap as |m|² (h - k), ranked on that actual gap: a near-parallel perpendicular spoiled
+        # by rounding simply loses to an endpoint candidate.
+        g = tuple(tau_num * s[i] - mm * w[i] - t_num * e[i] for i in range(3))
+        state = offer(state, _dot(g, g), mm * mm, tau_num, mm, g, valid)
+    # Each segment end onto each face: its foot on face g's plane is on the face iff
+    # height_h <= height_g (n_h · n_g) for every other face h.
+    heights = [[_dot(n, end) - o for n, o in zip(normals, offsets)] for end in (p0, p1)]
+    for height, t_end in zip(heights, (zero, one)):
+        for g, n in enumerate(normals):
+            on = None
+            for h in range(len(normals)):
+                if h != g:
+                    ok = height[h] <= height[g] * r.cosines[h, g]
+                    on = ok if on is None else on & ok
+            state = offer(
+                state,
+                height[g] * height[g],
+                one,
+                t_end,
+                one,
+                (height[g] * n[0], height[g] * n[1], height[g] * n[2]),
+                on,
+            )
+    b_num, b_den, bt_num, bt_den, gap = state
+    # The separating axes: each face normal, then each s × u, the segment on its + or - side.
+    separation, axis = None, None
+    for g, n in enumerate(normals):
+        value = jnp.minimum(heights[0][g], heights[1][g])
+        if separation is None:
+            separation, axis = value, n
+        else:
+            better = value > separation
+            separation = jnp.where(better, value, separation)
+            axis = tuple(jnp.where(better, x, y) for x, y in zip(n, axis))
+    for u in directions:
+        m = _cross(s, u)
+        mm = _dot(m, m)
+        spread = [_dot(v, m) for v in vertices]
+        high, low = spread[0], spread[0]
+        for x in spread[1:]:
+            high, low = jnp.maximum(high, x), jnp.minimum(low, x)
+        on0, on1 = _dot(m, p0), _dot(m, p1)  # both ends: rounding leaves m slightly off normal to s
+        inv_length = safe_inverse(safe_sqrt(mm))
+        unit = (m[0] * inv_length, m[1] * inv_length, m[2] * inv_length)
+        for value, direction in (
+            ((jnp.minimum(on0, on1) - high) * inv_length, unit),
+            ((low - jnp.maximum(on0, on1)) * inv_length, (-unit[0], -unit[1], -unit[2])),
+        ):
+            better = (mm > 0) & (value > separation)
+            separation = jnp.where(better, value, separation)
+            axis = tuple(jnp.where(better, x, y) for x, y in zip(direction, axis))
+    out = Contact(b_num * safe_inverse(b_den), bt_num * safe_inverse(bt_den), gap, separation, axis)
+    if not clip:
+        return out
+    enter, leave = zero, one
+    for g in range(len(normals)):
+        room = -heights[0][g]  # >= 0: p0 on the inner side
+        rate = heights[1][g] - heights[0][g]
+        ratio = room * safe_inverse(rate)
+        enter = jnp.where(rate < 0, jnp.maximum(enter, ratio), enter)
+        # Parallel to a plane and outside it: nothing is inside (leave < enter).
+        leave = jnp.where(rate > 0, jnp.minimum(leave, ratio), jnp.where((rate == 0) & (room < 0), -one, leave))
+    return out, (enter <= leave, enter, leave)
+
+
+def noise_floor(p0, p1, r: Rows) -> Array:
+    """Distances below this (64 eps times the largest coordinate) have no reliable direction."""
+    ends = jnp.maximum(jnp.max(jnp.abs(jnp.stack(p0))), jnp.max(jnp.abs(jnp.stack(p1))))
+    scale = jnp.maximum(r.scale, ends)
+    return jax.lax.stop_gradient(64 * jnp.finfo(scale.dtype).eps * scale)
+
+
+def turning_terms(p0: Array, p1: Array, polyhedron, tilt: Array) -> tuple[Array, ...]:
+    """What turning the link [p0, p1] about p1 needs (Eq. 23): (d, lever, m_1, m_2, den).
+
+    d is :func:`jaxposture.spatial.geometry.escape_terms`' signed distance; the witness on the
+    link is h = p1 - lever (p1 - p0); with its escape normal n̂ and M = s × n̂ (s = p1 - p0),
+    (m_1, m_2) / den = (M_z, tilt · M) / |s|, the two moments of Eq. 23's scaled gradient. The
+    division is left to the caller, so that one kernel ends with it (``posture.escape_angles``).
+
+    Args: p0, p1: (3,) the link's ends; polyhedron: one Polyhedron or its :class:`Rows`;
+    tilt: (3,) the θ̃_2 axis k.
+    """
+    a, b = (p0[0], p0[1], p0[2]), (p1[0], p1[1], p1[2])
+    r = polyhedron if isinstance(polyhedron, Rows) else rows(polyhedron)
+    c, (meet, enter, leave) = contact(a, b, r, clip=True)
+    separated = c.separation > 0
+    distance = safe_sqrt(c.squared)
+    reliable = separated & (distance > noise_floor(a, b, r))
+    g = tuple(jnp.where(reliable, x, y) for x, y in zip(c.gap, c.axis))
+    length = jnp.where(reliable, safe_sqrt(_dot(c.gap, c.gap)), 1.0)  # the gap up to a positive scale
+    s = _sub(b, a)
+    moment = _cross(s, g)
+    # Touching by the axes but missed by the clip (rounding): the closest point is a common point.
+    tau = jnp.where(separated | ~meet, c.tau, 0.5 * (enter + leave))
+    den = safe_sqrt(_dot(s, s)) * length
+    m2 = tilt[0] * moment[0] + tilt[1] * moment[1] + tilt[2] * moment[2]
+    return jnp.where(separated, distance, c.separation), 1.0 - tau, moment[2], m2, den

@@ -5,7 +5,8 @@
 Prints, float32, this machine:
 * CPU time per segment–polyhedron pair of the clearance and the posture escape kernel, the
   unrolled kernel (jaxposture.spatial.contact) against the array form it replaced
-  (geometry._signed_distance_arrays, geometry.escape_terms), over a batch of arms of spatial_static;
+  (geometry._signed_distance_arrays, geometry.escape_terms), over a batch of arms of spatial_static
+  (the per-polyhedron rows made per pair here, as the clearance does; the posture loop makes them once);
 * batched rollout throughput of spatial_static and of the planar Fig. 5 scene at the same batch,
   timed alternately (best of each round), and their ratio;
 * compile time (process CPU and wall seconds) and median latency of one jitted 3-D posture_step.
@@ -22,6 +23,7 @@ from _common import ROOT
 from jaxposture import arms, bench, scenarios
 from jaxposture.batch import compiled_rollout
 from jaxposture.core import compiling
+from jaxposture.spatial import contact
 from jaxposture.spatial import geometry as g3
 from jaxposture.spatial.posture import _fast_pair, _pair
 from jaxposture.step import posture_step
@@ -61,9 +63,12 @@ z = jnp.array([0.0, 0.0, 1.0], jnp.float32)
 step, d_s = params.rotation_step, params.safe_distance
 
 
-def escape(kind):
+def escape(fast):
     def pair(p0, p1, poly):
-        return kind(p1, p1 - p0, z, poly, True, scene.arm.radius, d_s, step, None)
+        rest = (True, scene.arm.radius, d_s, step, None)
+        if fast:
+            return _fast_pair(p1, p1 - p0, z, poly, contact.rows(poly), *rest)
+        return _pair(g3.escape_terms, p1, p1 - p0, z, poly, *rest)
 
     return pair
 
@@ -74,8 +79,8 @@ print(f"{'kernel':34s} {'ns/pair (CPU)':>14}")
 for name, fn in (
     ("clearance, array form", g3._signed_distance_arrays),
     ("clearance, unrolled", g3.signed_distance),
-    ("escape angles, array form", escape(lambda *a: _pair(g3.escape_terms, *a))),
-    ("escape angles, unrolled", escape(_fast_pair)),
+    ("escape angles, array form", escape(False)),
+    ("escape angles, unrolled", escape(True)),
 ):
     print(f"{name:34s} {per_pair_ns(fn):14.1f}", flush=True)
 

@@ -4,8 +4,8 @@ The same exact method as :mod:`jaxposture.spatial.geometry` (its module docstrin
 the planar kernel is (:func:`jaxposture.planar.geometry._contact`): every loop over the features
 is unrolled in Python and every quantity is a scalar per feature, so under ``jax.vmap`` XLA fuses
 the pair into a few elementwise kernels over the batch, with no reduction over a tiny axis and no
-gather. The array form in ``geometry`` ran 560 ns per pair on CPU (argmin, then a gather, per pair);
-this runs about 30 (``python experiments/profile3d.py``).
+gather. For the clearance, the array form in ``geometry`` took 575–596 ns of CPU per pair on a
+2-core CPU (argmin, then a gather, per pair) and this 62–116 (``python experiments/profile3d.py``).
 
 Only running values are carried through the candidates: the best squared gap as a fraction
 (numerator, denominator; the common perpendicular's gap is carried as |m|² (h - k), m = s × e,
@@ -29,7 +29,7 @@ Array = jax.Array
 class Contact(NamedTuple):
     """What one segment and one polyhedron give control and clearance (all ()-shaped but where named).
 
-    squared: the squared distance when they miss, as best_num / best_den.
+    squared: the squared distance when they miss (the carried fraction, divided once at the end).
     tau: the closest point's parameter on the segment, h = p0 + tau (p1 - p0).
     gap: (3,) a positive multiple of h - k for the closest pair (a triple of ()).
     separation: the largest separating-axis gap (> 0 separated; else minus the exact depth).

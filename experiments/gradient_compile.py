@@ -3,9 +3,10 @@
     python experiments/gradient_compile.py
 
 Compiles, without running, on the Fig. 5 scene cut to 50 steps (float64): the tuning loss and its
-gradient (`tune.loss_and_grad`), the forward rollout of each method, and the gradient of a
-rollout's minimum clearance; prints process CPU seconds and wall seconds for each, and the CPU time
-of one tuning loss + gradient on 8 suite scenes. To compare two
+gradient (`tune.loss_and_grad`, forward mode, and the same by reverse mode, jax.value_and_grad of
+`tune.loss`, for the ratio), the forward rollout of each method, and the gradient of a
+rollout's minimum clearance; prints process CPU seconds (trace, lowering and XLA's compile) and
+wall seconds for each, and the CPU time of one tuning loss + gradient on 8 suite scenes, both ways. To compare two
 versions of the code, run this at each (`git checkout <commit>`) on an otherwise idle machine.
 """
 
@@ -15,7 +16,8 @@ import jax
 import jax.numpy as jnp
 from _common import ROOT
 
-from jaxposture import batch, config, tune
+from jaxposture import batch, config, methods, tune
+from jaxposture.core import compiling
 from jaxposture.rollout import rollout
 
 jax.config.update("jax_enable_x64", True)
@@ -31,9 +33,12 @@ def timed(name, fn, *args):
     print(f"{name:36s} {time.process_time() - cpu:7.2f} s CPU {time.perf_counter() - wall:7.2f} s wall", flush=True)
 
 
+reverse = compiling.jit(jax.value_and_grad(tune.loss), static_argnames=("weights", "method"))
 timed("tuning loss and gradient (posture)", tune.loss_and_grad, tune.to_raw(params), scene, params, jnp.asarray(0.7))
+timed("the same, reverse mode", reverse, tune.to_raw(params), scene, params, jnp.asarray(0.7))
 for method in ("posture", "potential-field", "maciejewski-klein", "velocity-damper"):
-    timed(f"rollout, {method}", jax.jit(lambda s, p, m=method: rollout(s, p, method=m)), one, params)
+    own = methods.default_params(method, jnp.float64)  # each method with its own defaults and settings
+    timed(f"rollout, {method}", jax.jit(lambda s, p, m=method: rollout(s, p, method=m)), one, own)
 clearance = jax.grad(lambda p, s: rollout(s, p, method="pseudoinverse")[0].min_clearance)
 timed("gradient of the min clearance", jax.jit(clearance), params, one)
 
@@ -58,11 +63,12 @@ from jaxposture.scenarios import families as suite
 batch8 = tune.truncate(
     suite.stack_scenes(suite.make_family("clutter", 8, seed=0, num_links=11, steps=200), jnp.float64), 100
 )
-run = tune.loss_and_grad.lower(tune.to_raw(params), batch8, params, jnp.asarray(0.7)).compile()
-jax.block_until_ready(run(tune.to_raw(params), batch8, params, jnp.asarray(0.7)))
-best = float("inf")
-for _ in range(5):
-    cpu = time.process_time()
+for name, fn in (("run: tuning loss + gradient, 8 x 100", tune.loss_and_grad), ("the same, reverse mode", reverse)):
+    run = fn.lower(tune.to_raw(params), batch8, params, jnp.asarray(0.7)).compile()
     jax.block_until_ready(run(tune.to_raw(params), batch8, params, jnp.asarray(0.7)))
-    best = min(best, time.process_time() - cpu)
-print(f"{'run: tuning loss + gradient, 8 x 100':36s} {best:7.3f} s CPU (best of 5)")
+    best = float("inf")
+    for _ in range(5):
+        cpu = time.process_time()
+        jax.block_until_ready(run(tune.to_raw(params), batch8, params, jnp.asarray(0.7)))
+        best = min(best, time.process_time() - cpu)
+    print(f"{name:36s} {best:7.3f} s CPU (best of 5)")

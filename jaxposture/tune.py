@@ -1,8 +1,9 @@
 """Tuning the controller's gains by gradient descent through whole episodes (optax).
 
 The loss of one episode accumulates three soft terms over its T steps, in the ``lax.scan`` carry
-(no trajectory is stored), with each step under ``jax.checkpoint`` so reverse mode keeps only the
-(n,) joint angles per step and recomputes the rest:
+(no trajectory is stored). :data:`loss_and_grad` differentiates it in forward mode (a handful of
+tuned values); each step is under ``jax.checkpoint`` as well, so reverse mode (``jax.grad`` of
+:func:`loss`) keeps only the (n,) joint angles per step and recomputes the rest:
 
 .. math::
 
@@ -29,6 +30,7 @@ import time
 from typing import Callable, NamedTuple
 
 import jax
+import jax.flatten_util
 import jax.numpy as jnp
 import numpy as np
 import optax
@@ -168,8 +170,30 @@ def loss(
     return jnp.mean(per_scene(scenes, params, target_distance, weights, method))
 
 
+def _loss_and_grad(
+    raw: Raw,
+    scenes: Scene,
+    base: ControllerParams,
+    target_distance: jax.Array,
+    weights: Weights = Weights(),
+    method: str = "posture",
+) -> tuple[jax.Array, Raw]:
+    """(:func:`loss`, its gradient in ``raw``) by forward mode: one JVP per tuned value, batched.
+
+    A few tuned values (5 shared, a method's settings) against hundreds of steps: forward mode
+    has no transpose, no recomputation under checkpoint and nothing stored per step, so on the
+    Fig. 5 scene it compiles in about half reverse mode's time and runs faster
+    (``python experiments/gradient_compile.py``; docs/performance.md). The same gradient, to
+    rounding (tests/test_tune.py).
+    """
+    flat, unravel = jax.flatten_util.ravel_pytree(raw)
+    along = lambda x: loss(unravel(x), scenes, base, target_distance, weights, method)  # noqa: E731
+    values, slopes = jax.vmap(lambda t: jax.jvp(along, (flat,), (t,)))(jnp.eye(flat.size, dtype=flat.dtype))
+    return values[0], unravel(slopes)
+
+
 # Compiled once per shape and dtype, shared by every call of :func:`tune`.
-loss_and_grad = compiling.jit(jax.value_and_grad(loss), static_argnames=("weights", "method"))
+loss_and_grad = compiling.jit(_loss_and_grad, static_argnames=("weights", "method"))
 
 
 def truncate(scenes: Scene, steps: int | None) -> Scene:

@@ -65,6 +65,17 @@ def test_gradient_matches_central_differences(shift):
     assert checked >= 3  # the check means something: most parameters move the loss
 
 
+def test_forward_mode_gradient_equals_reverse_mode():
+    scenes, base = _problem(_tiny(0))
+    raw = jax.tree.map(lambda x: x + 0.3, tune.to_raw(base))
+    value, grad = _value_and_grad(raw, scenes, base, base.safe_distance)
+    reverse = jax.jit(jax.value_and_grad(tune.loss), static_argnames=("weights", "method"))
+    value_r, grad_r = reverse(raw, scenes, base, base.safe_distance, tune.Weights(), "posture")
+    assert float(value) == pytest.approx(float(value_r), rel=1e-12)
+    for name in tune.TUNED:
+        assert float(getattr(grad, name)) == pytest.approx(float(getattr(grad_r, name)), rel=1e-9, abs=1e-14), name
+
+
 def test_loss_decreases_with_adam():
     scenes, base = _problem(_tiny(1))
     result = tune.tune(scenes, base, 10, tune.optimizer("adam", 0.05))

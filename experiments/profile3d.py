@@ -66,9 +66,11 @@ step, d_s = params.rotation_step, params.safe_distance
 def escape(fast):
     def pair(p0, p1, poly):
         rest = (True, scene.arm.radius, d_s, step, None)
+        # The angles alone, as the posture code consumes them: a second output (d) would be a
+        # second consumer, into which XLA copies the whole kernel.
         if fast:
-            return _fast_pair(p1, p1 - p0, z, poly, contact.rows(poly), *rest)
-        return _pair(g3.escape_terms, p1, p1 - p0, z, poly, *rest)
+            return _fast_pair(p1, p1 - p0, z, poly, contact.rows(poly), *rest)[0]
+        return _pair(g3.escape_terms, p1, p1 - p0, z, poly, *rest)[0]
 
     return pair
 

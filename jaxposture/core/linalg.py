@@ -15,13 +15,59 @@ from .params import ControllerParams
 
 
 def _smallest_singular_value_sq(JJt: jax.Array) -> jax.Array:
-    """σ_min² of J from the 2 × 2 (or m × m) matrix J Jᵀ."""
+    """σ_min² of J from the 2 × 2 or 3 × 3 matrix J Jᵀ, in closed form (m × m otherwise)."""
     if JJt.shape == (2, 2):
         a, b, c = JJt[0, 0], JJt[0, 1], JJt[1, 1]
         half_gap_sq = ((a - c) / 2) ** 2 + b**2
         half_gap = safe_sqrt(half_gap_sq)
         return jnp.maximum((a + c) / 2 - half_gap, 0.0)
+    if JJt.shape == (3, 3):
+        return jnp.maximum(smallest_eigenvalue_3x3(JJt), 0.0)
     return jnp.maximum(jnp.linalg.eigvalsh(JJt)[0], 0.0)
+
+
+@jax.custom_jvp
+def smallest_eigenvalue_3x3(A: jax.Array) -> jax.Array:
+    """() the smallest eigenvalue of a symmetric 3 × 3 matrix, by the trigonometric closed form.
+
+    Not ``jnp.linalg.eigvalsh``: on CPU that is a LAPACK call per matrix with transposes around
+    it, under vmap 40 % of a 3-D rollout of the pseudoinverse alone (docs/performance.md). The
+    same value to rounding (tests/test_linalg.py); its derivative is vᵀ dA v, v the eigenvector
+    (the closed form's own derivative is 0·∞ where the two larger eigenvalues meet, e.g. a
+    stretched arm).
+    """
+    q = jnp.trace(A) / 3
+    off = A[0, 1] ** 2 + A[0, 2] ** 2 + A[1, 2] ** 2
+    centred = A - q * jnp.eye(3, dtype=A.dtype)
+    p = safe_sqrt((jnp.sum(jnp.diagonal(centred) ** 2) + 2 * off) / 6)
+    B = centred / jnp.where(p > 0, p, 1.0)
+    half_det = (
+        B[0, 0] * (B[1, 1] * B[2, 2] - B[1, 2] * B[2, 1])
+        - B[0, 1] * (B[1, 0] * B[2, 2] - B[1, 2] * B[2, 0])
+        + B[0, 2] * (B[1, 0] * B[2, 1] - B[1, 1] * B[2, 0])
+    ) / 2
+    phi = jnp.arccos(jnp.clip(half_det, -1.0, 1.0)) / 3
+    return q + 2 * p * jnp.cos(phi + 2 * jnp.pi / 3)
+
+
+@smallest_eigenvalue_3x3.defjvp
+def _smallest_eigenvalue_3x3_jvp(primals, tangents):
+    (A,), (dA,) = primals, tangents
+    value = smallest_eigenvalue_3x3(A)
+    M = A - value * jnp.eye(3, dtype=A.dtype)
+    # The eigenvector is normal to the rows of A - λI: their largest cross product, normalised.
+    crosses = jnp.stack([jnp.cross(M[0], M[1]), jnp.cross(M[0], M[2]), jnp.cross(M[1], M[2])])
+    norms_sq = jnp.sum(crosses**2, axis=-1)
+    best = crosses[jnp.argmax(norms_sq)]
+    v = best / safe_sqrt(jnp.where(jnp.max(norms_sq) > 0, jnp.max(norms_sq), 1.0))
+    return value, v @ dA @ v
+
+
+def _inverse_3x3(A: jax.Array) -> jax.Array:
+    """A⁻¹ by the adjugate: not ``jnp.linalg.inv``, an LU call per matrix on CPU (as above)."""
+    cof = jnp.stack([jnp.cross(A[1], A[2]), jnp.cross(A[2], A[0]), jnp.cross(A[0], A[1])])  # rows: cofactors
+    det = jnp.dot(A[0], cof[0])
+    return cof.T / det
 
 
 def pseudoinverse(J: jax.Array, damping: jax.Array, singular_threshold: jax.Array) -> jax.Array:
@@ -42,6 +88,8 @@ def pseudoinverse(J: jax.Array, damping: jax.Array, singular_threshold: jax.Arra
     if m == 2:
         det = A[0, 0] * A[1, 1] - A[0, 1] * A[1, 0]
         inv = jnp.stack([jnp.stack([A[1, 1], -A[0, 1]]), jnp.stack([-A[1, 0], A[0, 0]])]) / det
+    elif m == 3:
+        inv = _inverse_3x3(A)
     else:
         inv = jnp.linalg.inv(A)
     return J.T @ inv

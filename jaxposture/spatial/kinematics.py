@@ -63,8 +63,12 @@ def frames(theta: jax.Array) -> jax.Array:
         child = parent @ rotation(angles[0], angles[1])
         return child, child
 
-    _, R = jax.lax.scan(accumulate, jnp.eye(3, dtype=theta.dtype), theta)
-    return R
+    # Unrolled: as a loop, n tiny 3 × 3 products cost a kernel launch per link, per call (four
+    # calls a control step). Started from R̃_1 rather than I @ R̃_1: each call's identity is a
+    # constant of its own under vmap, so XLA would not see the calls' products as the same.
+    first = rotation(theta[0, 0], theta[0, 1])
+    _, rest = jax.lax.scan(accumulate, first, theta[1:], unroll=True)
+    return jnp.concatenate([first[None], rest], axis=0)
 
 
 def link_vectors(arm: SpatialArm, theta: jax.Array) -> jax.Array:
@@ -161,5 +165,5 @@ def joint_angles(orientations: jax.Array, theta: jax.Array) -> jax.Array:
         angles = relative_angles(parent, orientation, current)
         return parent @ rotation(angles[0], angles[1]), angles
 
-    _, angles = jax.lax.scan(solve, jnp.eye(3, dtype=theta.dtype), (orientations, theta))
+    _, angles = jax.lax.scan(solve, jnp.eye(3, dtype=theta.dtype), (orientations, theta), unroll=True)  # as frames
     return angles

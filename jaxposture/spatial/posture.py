@@ -37,10 +37,26 @@ PairTerms = Callable[[jax.Array, jax.Array, Any], tuple[jax.Array, jax.Array, ja
 Obstacles = Any  # a pytree, every leaf (P, ...)
 
 
+def _dot(a: jax.Array, b: jax.Array) -> jax.Array:
+    """a · b of (3,) vectors, written out: the backward pass's loop body runs once per link, and
+    there each reduction over a 3-axis is a kernel of its own on CPU (written out, XLA fuses it)."""
+    return a[0] * b[0] + a[1] * b[1] + a[2] * b[2]
+
+
+def _norm(v: jax.Array) -> jax.Array:
+    return safe_sqrt(_dot(v, v))
+
+
+def _normalize(v: jax.Array) -> jax.Array:
+    """v / ‖v‖, and 0 for v = 0 (as safe_normalize, with the sum written out)."""
+    norm = _norm(v)
+    return jnp.where(norm > 0, v / jnp.where(norm > 0, norm, 1.0), 0.0)
+
+
 def _rotate_about(v: jax.Array, axis: jax.Array, angle: jax.Array) -> jax.Array:
     """v turned by ``angle`` about the unit ``axis`` (Rodrigues)."""
     c, s = jnp.cos(angle), jnp.sin(angle)
-    return c * v + s * jnp.cross(axis, v) + (1.0 - c) * jnp.dot(axis, v) * axis
+    return c * v + s * jnp.cross(axis, v) + (1.0 - c) * _dot(axis, v) * axis
 
 
 def tilt_axis(orientation: jax.Array, reference: jax.Array) -> jax.Array:
@@ -52,8 +68,8 @@ def tilt_axis(orientation: jax.Array, reference: jax.Array) -> jax.Array:
     noise cannot pick it.
     """
     z = jnp.array([0.0, 0.0, 1.0], orientation.dtype)
-    weight = jnp.sqrt(jnp.finfo(orientation.dtype).eps) * safe_norm(orientation)
-    return safe_normalize(jnp.cross(z, orientation) + weight * jnp.cross(z, reference))
+    weight = jnp.sqrt(jnp.finfo(orientation.dtype).eps) * _norm(orientation)
+    return _normalize(jnp.cross(z, orientation) + weight * jnp.cross(z, reference))
 
 
 def squared_distance(angles: jax.Array, pivot: jax.Array, lever: jax.Array, k: jax.Array) -> jax.Array:
@@ -272,8 +288,8 @@ def desired_orientations(
             # proximal joint was (FABRIK's backward reach) before its escape.
             back = pivot - proximal
             normal = jnp.cross(translated, back)
-            angle = jnp.arctan2(safe_norm(normal), jnp.dot(translated, back))
-            orientation = _rotate_about(translated, safe_normalize(normal), follow * angle)
+            angle = jnp.arctan2(_norm(normal), _dot(translated, back))
+            orientation = _rotate_about(translated, _normalize(normal), follow * angle)
         axis = tilt_axis(orientation, reference)
         angles, d = escape_angles(
             pivot, orientation, axis, obstacles, active, arm.radius, params.safe_distance, step,

@@ -6,6 +6,7 @@ import numpy as np
 import pytest
 
 from jaxposture.core import linalg
+from jaxposture.spatial.kinematics import SpatialArm, jacobian
 
 
 def _gram_matrices(count=400, seed=0):
@@ -39,15 +40,66 @@ def test_smallest_eigenvalue_derivative_equals_lapack_and_finite_differences():
     np.testing.assert_allclose(ours, fd, rtol=1e-5, atol=1e-7)
 
 
-@pytest.mark.parametrize("diagonal", [(4.0, 4.0, 0.0), (2.0, 2.0, 2.0), (0.0, 0.0, 0.0)])
-def test_smallest_eigenvalue_at_repeated_eigenvalues(diagonal):
-    """A stretched arm's J Jᵀ has its two larger eigenvalues equal: value right, gradient finite."""
-    A = jnp.diag(jnp.asarray(diagonal))
-    assert float(linalg.smallest_eigenvalue_3x3(A)) == pytest.approx(min(diagonal), abs=1e-12)
-    gradient = jax.grad(linalg.smallest_eigenvalue_3x3)(A)
+def _rotated(eigenvalues, count, seed):
+    """Symmetric matrices with the given eigenvalues, in random orientations (float64)."""
+    rng = np.random.default_rng(seed)
+    Q = np.linalg.qr(rng.normal(size=(count, 3, 3)))[0]
+    return np.einsum("bij,j,bkj->bik", Q, np.asarray(eigenvalues, float), Q)
+
+
+@pytest.mark.parametrize(
+    "eigenvalues",
+    [(0.0, 0.0, 4.0), (1e-6, 1e-6, 4.0), (0.0, 1e-4, 4.0), (0.0, 4.0, 4.0), (2.0, 2.0, 2.0), (1e-5, 1.0, 2.0)],
+)
+@pytest.mark.parametrize("dtype", [np.float64, np.float32])
+def test_smallest_eigenvalue_where_eigenvalues_meet(eigenvalues, dtype):
+    """Two or three eigenvalues equal or close, rotated (the trigonometric formula alone loses
+    half the digits where the two smaller meet): within a few eps · trace of the truth, and a
+    finite derivative, as LAPACK's."""
+    A = _rotated(eigenvalues, 200, seed=4)
+    ours = np.asarray(jax.vmap(linalg.smallest_eigenvalue_3x3)(jnp.asarray(A, dtype)), np.float64)
+    truth = np.linalg.eigvalsh(A.astype(dtype).astype(np.float64))[:, 0]
+    assert np.max(np.abs(ours - truth)) <= 8 * np.finfo(dtype).eps * sum(eigenvalues)
+    gradient = jax.vmap(jax.grad(linalg.smallest_eigenvalue_3x3))(jnp.asarray(A, dtype))
     assert np.all(np.isfinite(gradient))
-    if diagonal == (4.0, 4.0, 0.0):  # a simple smallest eigenvalue: dλ/dA = v vᵀ, v = ẑ
-        np.testing.assert_allclose(gradient, np.diag([0.0, 0.0, 1.0]), atol=1e-12)
+    np.testing.assert_allclose(np.trace(gradient, axis1=1, axis2=2), 1.0, rtol=1e-4)  # d λ / d(tI) = 1
+
+
+def _reference_pseudoinverse(J, damping, threshold):
+    """The pseudoinverse as the package computed it before its closed forms: LAPACK's eigvalsh and inv."""
+    JJt = J @ J.T
+    sigma_sq = jnp.maximum(jnp.linalg.eigvalsh(JJt)[0], 0.0)
+    lam_sq = damping**2 * jnp.maximum(1.0 - sigma_sq / threshold**2, 0.0)
+    scale = 64 * jnp.finfo(J.dtype).eps * jnp.trace(JJt)
+    lam_sq = lam_sq + jnp.where(sigma_sq <= scale, jnp.maximum(scale, jnp.finfo(J.dtype).eps), 0.0)
+    return J.T @ jnp.linalg.inv(JJt + lam_sq * jnp.eye(3, dtype=J.dtype))
+
+
+def test_the_3d_pseudoinverse_equals_lapacks_near_a_straight_arm_in_float32():
+    """θ ≈ 0 is the spatial arm's home pose, where J Jᵀ is close to rank 1 and J⁺ is damped."""
+    arm = SpatialArm(lengths=jnp.asarray([2.0, 1.8, 1.6, 1.4, 1.2, 1.0, 0.9, 0.8, 0.7], jnp.float32), base=jnp.zeros(3))
+    rng = np.random.default_rng(5)
+    theta = jnp.asarray(rng.normal(size=(300, 9, 2)) * rng.choice([1e-3, 1e-2, 0.05, 0.3], size=(300, 1, 1)), jnp.float32)
+    J = jax.vmap(lambda t: jacobian(arm, t))(theta).astype(jnp.float32)
+    damping, threshold = jnp.float32(0.05), jnp.float32(0.1)
+    ours = jax.vmap(lambda j: linalg.pseudoinverse(j, damping, threshold))(J)
+    reference = jax.vmap(lambda j: _reference_pseudoinverse(j, damping, threshold))(J)
+    worst = np.max(np.linalg.norm(ours - reference, axis=(1, 2)) / np.linalg.norm(reference, axis=(1, 2)))
+    assert worst < 1e-3  # float32 rounding of both; the smallest eigenvalue's error alone was ~1e2
+    assert np.mean(np.linalg.svd(np.asarray(J, np.float64), compute_uv=False)[:, 2] < threshold) > 0.2  # damped cases
+
+
+@pytest.mark.parametrize("singular_values", [(0.0, 0.1, 10.0), (0.0, 0.01, 10.0), (1e-3, 1e-3, 10.0), (0.05, 0.2, 10.0)])
+def test_the_damped_pseudoinverse_equals_lapacks_when_ill_conditioned(singular_values):
+    rng = np.random.default_rng(6)
+    U = np.linalg.qr(rng.normal(size=(100, 3, 3)))[0]
+    V = np.linalg.qr(rng.normal(size=(100, 18, 18)))[0][:, :, :3]
+    J = jnp.asarray(np.einsum("bij,j,bkj->bik", U, np.asarray(singular_values), V), jnp.float32)
+    damping, threshold = jnp.float32(0.05), jnp.float32(0.1)
+    ours = jax.vmap(lambda j: linalg.pseudoinverse(j, damping, threshold))(J)
+    reference = jax.vmap(lambda j: _reference_pseudoinverse(j, damping, threshold))(J)
+    assert np.all(np.isfinite(ours))
+    np.testing.assert_allclose(ours, reference, rtol=0, atol=1e-3 * float(np.max(np.abs(reference))))
 
 
 def test_the_3d_pseudoinverse_equals_numpys_away_from_singularities():

@@ -72,8 +72,13 @@ def test_forward_mode_gradient_equals_reverse_mode():
     reverse = jax.jit(jax.value_and_grad(tune.loss), static_argnames=("weights", "method"))
     value_r, grad_r = reverse(raw, scenes, base, base.safe_distance, tune.Weights(), "posture")
     assert float(value) == pytest.approx(float(value_r), rel=1e-12)
-    for name in tune.TUNED:
-        assert float(getattr(grad, name)) == pytest.approx(float(getattr(grad_r, name)), rel=1e-9, abs=1e-14), name
+    assert jax.tree.structure(grad) == jax.tree.structure(grad_r)  # the settings included
+    paths = jax.tree_util.tree_flatten_with_path(grad)[0]
+    checked = 0
+    for (path, g), g_r in zip(paths, jax.tree.leaves(grad_r)):
+        assert float(g) == pytest.approx(float(g_r), rel=1e-9, abs=1e-14), jax.tree_util.keystr(path)
+        checked += abs(float(g_r)) > 1e-6
+    assert checked >= 4  # shared values and a setting move this loss
 
 
 def test_loss_decreases_with_adam():

@@ -26,19 +26,29 @@ def _smallest_singular_value_sq(JJt: jax.Array) -> jax.Array:
     return jnp.maximum(jnp.linalg.eigvalsh(JJt)[0], 0.0)
 
 
-@jax.custom_jvp
-def smallest_eigenvalue_3x3(A: jax.Array) -> jax.Array:
-    """() the smallest eigenvalue of a symmetric 3 × 3 matrix, by the trigonometric closed form.
+def _null_vector(M: jax.Array) -> jax.Array:
+    """(3,) unit vector normal to the rows of a rank-2 M: their largest cross product."""
+    c01, c02, c12 = jnp.cross(M[0], M[1]), jnp.cross(M[0], M[2]), jnp.cross(M[1], M[2])
+    n01, n02, n12 = (jnp.sum(c * c) for c in (c01, c02, c12))
+    best = jnp.where(n01 >= jnp.maximum(n02, n12), c01, jnp.where(n02 >= n12, c02, c12))  # selects, not a gather
+    largest = jnp.maximum(n01, jnp.maximum(n02, n12))
+    return jnp.where(largest > 0, best / safe_sqrt(jnp.where(largest > 0, largest, 1.0)), jnp.eye(3, dtype=M.dtype)[0])
 
-    Not ``jnp.linalg.eigvalsh``: on CPU that is a LAPACK call per matrix with transposes around
-    it, under vmap 40 % of a 3-D rollout of the pseudoinverse alone (docs/performance.md). The
-    same value to rounding (tests/test_linalg.py); its derivative is vᵀ dA v, v the eigenvector
-    (the closed form's own derivative is 0·∞ where the two larger eigenvalues meet, e.g. a
-    stretched arm).
+
+def _smallest_eigenpair_3x3(A: jax.Array) -> tuple[jax.Array, jax.Array]:
+    """(λ_min, its unit eigenvector) of a symmetric 3 × 3 matrix, in closed form.
+
+    The trigonometric formula, λ = q + p β with β an eigenvalue of B = (A - qI)/p, loses half the
+    digits of an eigenvalue close to another one (arccos near ±1). So it is used only for the
+    eigenvalue set apart from the other two (each is ≥ 1.7 p from the rest): λ_min itself when
+    det B ≤ 0; otherwise λ_max, whose eigenvector v is found, and λ_min is the smaller eigenvalue of
+    A restricted to v⊥ (2 × 2, stable formula). Near rank 1 (a near-straight spatial arm: the two
+    smaller eigenvalues close) that keeps λ_min to a few eps · trace (tests/test_linalg.py).
     """
+    eye = jnp.eye(3, dtype=A.dtype)
     q = jnp.trace(A) / 3
+    centred = A - q * eye
     off = A[0, 1] ** 2 + A[0, 2] ** 2 + A[1, 2] ** 2
-    centred = A - q * jnp.eye(3, dtype=A.dtype)
     p = safe_sqrt((jnp.sum(jnp.diagonal(centred) ** 2) + 2 * off) / 6)
     B = centred / jnp.where(p > 0, p, 1.0)
     half_det = (
@@ -47,27 +57,63 @@ def smallest_eigenvalue_3x3(A: jax.Array) -> jax.Array:
         + B[0, 2] * (B[1, 0] * B[2, 1] - B[1, 1] * B[2, 0])
     ) / 2
     phi = jnp.arccos(jnp.clip(half_det, -1.0, 1.0)) / 3
-    return q + 2 * p * jnp.cos(phi + 2 * jnp.pi / 3)
+    low_apart = half_det <= 0  # λ_min is the eigenvalue set apart (else λ_max is)
+    beta = jnp.where(low_apart, 2 * jnp.cos(phi + 2 * jnp.pi / 3), 2 * jnp.cos(phi))
+    v = _null_vector(B - beta * eye)  # scaled by p: no overflow or underflow in float32
+    # The other two eigenvalues: A on the plane v⊥, in an orthonormal basis (e1, e2) of it.
+    helper = jnp.where(jnp.abs(v[0]) < 0.9, eye[0], eye[1])
+    e1 = jnp.cross(v, helper)
+    e1 = e1 / safe_sqrt(jnp.sum(e1 * e1))
+    e2 = jnp.cross(v, e1)
+    a, b, c = e1 @ A @ e1, e1 @ A @ e2, e2 @ A @ e2
+    small = (a + c) / 2 - safe_sqrt(((a - c) / 2) ** 2 + b**2)
+    # Its eigenvector in the plane: normal to the larger row of S - small I; any, if S = small I.
+    r1, r2 = jnp.stack([b, small - a]), jnp.stack([small - c, b])
+    u = jnp.where(jnp.sum(r1 * r1) >= jnp.sum(r2 * r2), r1, r2)
+    norm = safe_sqrt(jnp.sum(u * u))
+    u = jnp.where(norm > 0, u / jnp.where(norm > 0, norm, 1.0), jnp.stack([jnp.ones_like(a), jnp.zeros_like(a)]))
+    value = jnp.where(low_apart, q + p * beta, small)
+    vector = jnp.where(low_apart, v, u[0] * e1 + u[1] * e2)
+    return value, vector
+
+
+@jax.custom_jvp
+def smallest_eigenvalue_3x3(A: jax.Array) -> jax.Array:
+    """() the smallest eigenvalue of a symmetric 3 × 3 matrix, in closed form
+    (:func:`_smallest_eigenpair_3x3`).
+
+    Not ``jnp.linalg.eigvalsh``: on CPU that is a LAPACK call per matrix with transposes around
+    it, under vmap about 40 % of a 3-D rollout of the pseudoinverse alone (docs/performance.md).
+    Within a few eps · trace of LAPACK's (tests/test_linalg.py); its derivative is vᵀ dA v, v the
+    eigenvector (the trigonometric formula's own is 0·∞ where two eigenvalues meet).
+    """
+    return _smallest_eigenpair_3x3(A)[0]
 
 
 @smallest_eigenvalue_3x3.defjvp
 def _smallest_eigenvalue_3x3_jvp(primals, tangents):
     (A,), (dA,) = primals, tangents
-    value = smallest_eigenvalue_3x3(A)
-    M = A - value * jnp.eye(3, dtype=A.dtype)
-    # The eigenvector is normal to the rows of A - λI: their largest cross product, normalised.
-    crosses = jnp.stack([jnp.cross(M[0], M[1]), jnp.cross(M[0], M[2]), jnp.cross(M[1], M[2])])
-    norms_sq = jnp.sum(crosses**2, axis=-1)
-    best = crosses[jnp.argmax(norms_sq)]
-    v = best / safe_sqrt(jnp.where(jnp.max(norms_sq) > 0, jnp.max(norms_sq), 1.0))
+    value, v = _smallest_eigenpair_3x3(A)
     return value, v @ dA @ v
 
 
-def _inverse_3x3(A: jax.Array) -> jax.Array:
-    """A⁻¹ by the adjugate: not ``jnp.linalg.inv``, an LU call per matrix on CPU (as above)."""
-    cof = jnp.stack([jnp.cross(A[1], A[2]), jnp.cross(A[2], A[0]), jnp.cross(A[0], A[1])])  # rows: cofactors
-    det = jnp.dot(A[0], cof[0])
-    return cof.T / det
+def _inverse_spd_3x3(A: jax.Array) -> jax.Array:
+    """A⁻¹ of a symmetric positive definite 3 × 3 matrix by its Cholesky factor, written out: not
+    ``jnp.linalg.inv``, an LU call per matrix on CPU (as above), nor the adjugate, whose
+    determinant cancels when A is ill-conditioned (near a singularity, where J⁺ is damped)."""
+    tiny = jnp.finfo(A.dtype).tiny
+    l00 = jnp.sqrt(jnp.maximum(A[0, 0], tiny))
+    l10, l20 = A[1, 0] / l00, A[2, 0] / l00
+    l11 = jnp.sqrt(jnp.maximum(A[1, 1] - l10 * l10, tiny))
+    l21 = (A[2, 1] - l20 * l10) / l11
+    l22 = jnp.sqrt(jnp.maximum(A[2, 2] - l20 * l20 - l21 * l21, tiny))
+    m00, m11, m22 = 1 / l00, 1 / l11, 1 / l22  # M = L⁻¹, lower triangular
+    m10 = -l10 * m00 * m11
+    m21 = -l21 * m11 * m22
+    m20 = -(l20 * m00 + l21 * m10) * m22
+    zero = jnp.zeros_like(m00)
+    M = jnp.stack([jnp.stack([m00, zero, zero]), jnp.stack([m10, m11, zero]), jnp.stack([m20, m21, m22])])
+    return M.T @ M  # A⁻¹ = L⁻ᵀ L⁻¹
 
 
 def pseudoinverse(J: jax.Array, damping: jax.Array, singular_threshold: jax.Array) -> jax.Array:
@@ -89,7 +135,7 @@ def pseudoinverse(J: jax.Array, damping: jax.Array, singular_threshold: jax.Arra
         det = A[0, 0] * A[1, 1] - A[0, 1] * A[1, 0]
         inv = jnp.stack([jnp.stack([A[1, 1], -A[0, 1]]), jnp.stack([-A[1, 0], A[0, 0]])]) / det
     elif m == 3:
-        inv = _inverse_3x3(A)
+        inv = _inverse_spd_3x3(A)
     else:
         inv = jnp.linalg.inv(A)
     return J.T @ inv

@@ -79,7 +79,8 @@ def test_the_3d_pseudoinverse_equals_lapacks_near_a_straight_arm_in_float32():
     """θ ≈ 0 is the spatial arm's home pose, where J Jᵀ is close to rank 1 and J⁺ is damped."""
     arm = SpatialArm(lengths=jnp.asarray([2.0, 1.8, 1.6, 1.4, 1.2, 1.0, 0.9, 0.8, 0.7], jnp.float32), base=jnp.zeros(3))
     rng = np.random.default_rng(5)
-    theta = jnp.asarray(rng.normal(size=(300, 9, 2)) * rng.choice([1e-3, 1e-2, 0.05, 0.3], size=(300, 1, 1)), jnp.float32)
+    spread = rng.choice([1e-3, 1e-2, 0.05, 0.3], size=(300, 1, 1))
+    theta = jnp.asarray(rng.normal(size=(300, 9, 2)) * spread, jnp.float32)
     J = jax.vmap(lambda t: jacobian(arm, t))(theta).astype(jnp.float32)
     damping, threshold = jnp.float32(0.05), jnp.float32(0.1)
     ours = jax.vmap(lambda j: linalg.pseudoinverse(j, damping, threshold))(J)
@@ -89,7 +90,9 @@ def test_the_3d_pseudoinverse_equals_lapacks_near_a_straight_arm_in_float32():
     assert np.mean(np.linalg.svd(np.asarray(J, np.float64), compute_uv=False)[:, 2] < threshold) > 0.2  # damped cases
 
 
-@pytest.mark.parametrize("singular_values", [(0.0, 0.1, 10.0), (0.0, 0.01, 10.0), (1e-3, 1e-3, 10.0), (0.05, 0.2, 10.0)])
+@pytest.mark.parametrize(
+    "singular_values", [(0.0, 0.1, 10.0), (0.0, 0.01, 10.0), (1e-3, 1e-3, 10.0), (0.05, 0.2, 10.0)]
+)
 def test_the_damped_pseudoinverse_equals_lapacks_when_ill_conditioned(singular_values):
     rng = np.random.default_rng(6)
     U = np.linalg.qr(rng.normal(size=(100, 3, 3)))[0]

@@ -25,6 +25,7 @@ have none. The singular threshold and the joint-step bound stay fixed.
 from __future__ import annotations
 
 import dataclasses
+import functools
 import math
 import time
 from typing import Callable, NamedTuple
@@ -170,30 +171,29 @@ def loss(
     return jnp.mean(per_scene(scenes, params, target_distance, weights, method))
 
 
-def _loss_and_grad(
-    raw: Raw,
-    scenes: Scene,
-    base: ControllerParams,
-    target_distance: jax.Array,
-    weights: Weights = Weights(),
-    method: str = "posture",
-) -> tuple[jax.Array, Raw]:
-    """(:func:`loss`, its gradient in ``raw``) by forward mode: one JVP per tuned value, batched.
+def _forward_value_and_grad(fun: Callable) -> Callable:
+    """``jax.value_and_grad(fun)`` (in its first argument) by forward mode: one JVP per value, batched.
 
     A few tuned values (5 shared, a method's settings) against hundreds of steps: forward mode
     has no transpose, no recomputation under checkpoint and nothing stored per step, so on the
-    Fig. 5 scene it compiles in about half reverse mode's time and runs faster
+    Fig. 5 scene :func:`loss` compiles in about half reverse mode's time and runs faster
     (``python experiments/gradient_compile.py``; docs/performance.md). The same gradient, to
-    rounding (tests/test_tune.py).
+    rounding (tests/test_tune.py). The wrapper keeps ``fun``'s signature (so ``jit`` finds its
+    static arguments by name).
     """
-    flat, unravel = jax.flatten_util.ravel_pytree(raw)
-    along = lambda x: loss(unravel(x), scenes, base, target_distance, weights, method)  # noqa: E731
-    values, slopes = jax.vmap(lambda t: jax.jvp(along, (flat,), (t,)))(jnp.eye(flat.size, dtype=flat.dtype))
-    return values[0], unravel(slopes)
+
+    @functools.wraps(fun)
+    def value_and_grad(raw, *args, **kwargs):
+        flat, unravel = jax.flatten_util.ravel_pytree(raw)
+        along = lambda x: fun(unravel(x), *args, **kwargs)  # noqa: E731
+        values, slopes = jax.vmap(lambda t: jax.jvp(along, (flat,), (t,)))(jnp.eye(flat.size, dtype=flat.dtype))
+        return values[0], unravel(slopes)
+
+    return value_and_grad
 
 
 # Compiled once per shape and dtype, shared by every call of :func:`tune`.
-loss_and_grad = compiling.jit(_loss_and_grad, static_argnames=("weights", "method"))
+loss_and_grad = compiling.jit(_forward_value_and_grad(loss), static_argnames=("weights", "method"))
 
 
 def truncate(scenes: Scene, steps: int | None) -> Scene:

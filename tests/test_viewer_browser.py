@@ -101,12 +101,23 @@ def _blue_pixels(png: bytes) -> int:
     return int(np.sum((b > 150) & (b - r > 60) & (b - g > 20)))
 
 
-def _settled_screenshot(page, viewer, clip) -> bytes:
-    """A screenshot once the server has sent a few frames of the (paused) state."""
+ARM_PIXELS = 500  # blue pixels of a drawn arm in the scene's clip
+
+
+def _settled_screenshot(page, viewer, clip, timeout=15.0) -> bytes:
+    """A screenshot once the server has sent a few frames of the (paused) state and the page has
+    drawn the arm: Chromium's software WebGL can lag the frames by seconds on a loaded 2-core
+    machine (CI once saw 114 blue pixels 0.3 s after the frames). After ``timeout`` the last
+    screenshot is returned, and the caller's check fails on it."""
     frames = viewer.frames
     wait_for(lambda: viewer.frames > frames + 3, what="frames to be sent")
     time.sleep(0.3)
-    return page.screenshot(clip=clip)
+    shot = page.screenshot(clip=clip)
+    deadline = time.monotonic() + timeout
+    while _blue_pixels(shot) <= ARM_PIXELS and time.monotonic() < deadline:
+        time.sleep(0.3)
+        shot = page.screenshot(clip=clip)
+    return shot
 
 
 @pytest.mark.skipif(CHROMIUM is None, reason="no Chromium installed (apt-get install chromium; .ci/run does)")
@@ -134,7 +145,7 @@ def test_the_page_draws_the_arm_moving_and_steers_the_server(viewer):
             wait_for(lambda: viewer.steps > steps + 80, what="80 steps")
             viewer.press("pause")
             second = _settled_screenshot(page, viewer, scene_only)
-            assert _blue_pixels(first) > 500 and _blue_pixels(second) > 500, "the arm is drawn"
+            assert _blue_pixels(first) > ARM_PIXELS and _blue_pixels(second) > ARM_PIXELS, "the arm is drawn"
             assert first != second, "the drawing moves"
             assert not np.allclose(viewer.live.arm.joints, joints), "the arm moves"
 

@@ -110,3 +110,22 @@ def test_the_3d_pseudoinverse_equals_numpys_away_from_singularities():
     J = rng.normal(size=(50, 3, 18))
     ours = jax.vmap(lambda j: linalg.pseudoinverse(j, jnp.asarray(0.05), jnp.asarray(1e-3)))(jnp.asarray(J))
     np.testing.assert_allclose(ours, np.linalg.pinv(J), rtol=1e-9, atol=1e-12)
+
+
+@pytest.mark.parametrize("n", [1, 4, 20])
+@pytest.mark.parametrize("condition", [1e1, 1e6])
+def test_inverse_spd_is_numpy_inverse(n, condition):
+    """Gauss–Jordan without pivoting on random SPD matrices of a given condition number, float64,
+    against numpy's LU inverse (relative to ‖A⁻¹‖), and its derivative against -A⁻¹ dA A⁻¹."""
+    rng = np.random.default_rng(n)
+    Q, _ = np.linalg.qr(rng.normal(size=(n, n)))
+    A = (Q * np.geomspace(1.0, 1.0 / condition, n)) @ Q.T
+    A = (A + A.T) / 2
+    got = np.asarray(linalg.inverse_spd(jnp.asarray(A)))
+    want = np.linalg.inv(A)
+    assert np.max(np.abs(got - want)) <= 1e-13 * condition * np.max(np.abs(want))
+    dA = rng.normal(size=(n, n))
+    dA = (dA + dA.T) / 2
+    _, tangent = jax.jvp(linalg.inverse_spd, (jnp.asarray(A),), (jnp.asarray(dA),))
+    exact = -want @ dA @ want
+    assert np.max(np.abs(tangent - exact)) <= 1e-12 * condition * np.max(np.abs(exact))

@@ -116,6 +116,23 @@ def _inverse_spd_3x3(A: jax.Array) -> jax.Array:
     return M.T @ M  # A⁻¹ = L⁻ᵀ L⁻¹
 
 
+def inverse_spd(A: jax.Array) -> jax.Array:
+    """A⁻¹ of a symmetric positive definite (n, n) matrix by Gauss–Jordan elimination without
+    pivoting (stable for SPD: every pivot is a Schur complement's diagonal, positive).
+
+    Not LAPACK's Cholesky (``cho_factor``): a LAPACK call per matrix is slow under ``vmap`` on
+    CPU, and in jaxlib 0.10.2 a program with LAPACK calls can hang when it runs on several CPU
+    devices at once (seen with the 3-D damper's QP sharded over two; batch.cpu_device_per_core).
+    """
+    n = A.shape[-1]
+    M = jnp.concatenate([A, jnp.eye(n, dtype=A.dtype)], axis=-1)
+    rows = jnp.arange(n)
+    for j in range(n):
+        row = M[j] / M[j, j]
+        M = jnp.where((rows == j)[:, None], row[None, :], M - M[:, j : j + 1] * row[None, :] * (rows != j)[:, None])
+    return M[:, n:]
+
+
 def pseudoinverse(J: jax.Array, damping: jax.Array, singular_threshold: jax.Array) -> jax.Array:
     """J⁺: (n, m), Jᵀ (J Jᵀ + λ² I)⁻¹ for J: (m, n) (Eq. 3, damped near singularities).
 

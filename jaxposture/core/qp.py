@@ -29,9 +29,8 @@ from __future__ import annotations
 
 import jax
 import jax.numpy as jnp
-from jax.scipy.linalg import cho_factor, cho_solve
 
-from .linalg import pseudoinverse
+from .linalg import inverse_spd, pseudoinverse
 from .numerics import safe_sqrt
 from .params import ControllerParams
 from .pytree import pytree_dataclass, static_field
@@ -107,8 +106,7 @@ def solve_qp(
     assert P.shape == (n, n) and A.shape[-1] == n and lower.shape == upper.shape == A.shape[:-1]
     assert box_lower.shape == box_upper.shape == (n,)
     penalty = jnp.full_like(lower, jnp.inf) if penalty is None else penalty
-    L = cho_factor(P, lower=True)
-    P_inv = cho_solve(L, jnp.eye(n, dtype=q.dtype))
+    P_inv = inverse_spd(P)
 
     def scaled(rows_sq, lower, upper):
         """Row scale, scaled bounds and per-row ρ of one block of rows with aᵀP⁻¹a = rows_sq."""
@@ -130,7 +128,7 @@ def solve_qp(
     give = jnp.where(soft, jnp.where(soft, penalty, 0.0) * scale / rhos, jnp.inf)
     _, box_scale, box_lower, box_upper, box_rhos = scaled(jnp.diagonal(P_inv), box_lower, box_upper)
     K = P + jnp.einsum("...i,...,...j->ij", A, rhos, A) + jnp.diag(box_rhos * box_scale**2)
-    K_inv = cho_solve(cho_factor(K, lower=True), jnp.eye(n, dtype=q.dtype))
+    K_inv = inverse_spd(K)
 
     def prox(z_relaxed, y, rhos, lower, upper, give):
         v = z_relaxed + y / rhos

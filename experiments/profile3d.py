@@ -21,7 +21,7 @@ import numpy as np
 from _common import ROOT
 
 from jaxposture import arms, bench, scenarios
-from jaxposture.batch import compiled_rollout
+from jaxposture.batch import compiled_rollout, cpu_device_per_core, device_mesh, place
 from jaxposture.core import compiling
 from jaxposture.spatial import contact
 from jaxposture.spatial import geometry as g3
@@ -29,6 +29,7 @@ from jaxposture.spatial.posture import _fast_pair, _pair
 from jaxposture.step import posture_step
 
 jax.config.update("jax_cpu_enable_async_dispatch", False)
+cpu_device_per_core()  # as the command line: a CPU device per core, the batch sharded over them
 parser = argparse.ArgumentParser()
 parser.add_argument("--batch", type=int, default=1024)
 parser.add_argument("--rounds", type=int, default=3)
@@ -75,7 +76,7 @@ def escape(fast):
     return pair
 
 
-device = jax.devices()[0].device_kind
+device = f"{len(jax.devices())}× {jax.devices()[0].device_kind}"
 print(f"spatial_static, batch {args.batch}, {pairs // args.batch} pairs per arm, float32; {device}")
 print(f"{'kernel':34s} {'ns/pair (CPU)':>14}")
 for name, fn in (
@@ -89,6 +90,7 @@ for name, fn in (
 programs = {}
 for name, scenario in (("spatial_static", spatial), ("fig5_static", planar)):
     s = bench.batched_scene(scenarios.build_scene(scenario), args.batch)
+    s = place(s, bench._SCENE_AXES, device_mesh())  # the batch over the devices, as bench does
     p = scenarios.build_params(scenario)
     start = time.perf_counter()
     compiled = compiled_rollout("posture", False, bench._SCENE_AXES, None).lower(s, p).compile()

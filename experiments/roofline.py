@@ -20,10 +20,12 @@ import jax.numpy as jnp
 from _common import ROOT
 
 from jaxposture import bench, scenarios
+from jaxposture.batch import cpu_device_per_core
 from jaxposture.core import compiling
 from jaxposture.rollout import advance
 
 jax.config.update("jax_cpu_enable_async_dispatch", False)
+cpu_device_per_core()  # as the command line: a CPU device per core, the batch sharded over them
 parser = argparse.ArgumentParser()
 parser.add_argument("--batch", type=int, default=4096)
 parser.add_argument("--ghz", type=float, default=2.0, help="clock for the nominal peak (this shared VM reports none)")

@@ -86,6 +86,29 @@ def grid(params: ControllerParams, **values: Any) -> ControllerParams:
     return ControllerParams(**out)
 
 
+def cpu_device_per_core() -> bool:
+    """Give JAX one CPU device per core this process may use, so that :func:`device_mesh` lays
+    a batch over every core; returns whether it set the count.
+
+    XLA:CPU runs one program on about one core (measured: the Fig. 5 rollout at batch 4,096 ran
+    1.5× faster as two devices than as one on 2 cores; docs/performance.md), so on a CPU the
+    batch is better sharded like any multi-device batch. Call it right after ``import jax``,
+    before any JAX operation. It leaves alone a count you chose (``JAX_NUM_CPU_DEVICES``,
+    ``jax_num_cpu_devices``, or ``--xla_force_host_platform_device_count`` in ``XLA_FLAGS``) and a
+    JAX whose backend has already started.
+    """
+    from jax._src import xla_bridge  # whether a backend exists: JAX has no public way to ask
+
+    chosen = jax.config.jax_num_cpu_devices != -1 or "xla_force_host_platform_device_count" in os.environ.get(
+        "XLA_FLAGS", ""
+    )
+    if chosen or xla_bridge.backends_are_initialized():
+        return False
+    cores = len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else os.cpu_count() or 1
+    jax.config.update("jax_num_cpu_devices", cores)
+    return True
+
+
 def device_mesh(devices: list | None = None) -> Mesh:
     """A 1-D mesh named "batch" over ``devices`` (default: every device of every process)."""
     devices = jax.devices() if devices is None else devices

@@ -15,7 +15,7 @@ import numpy as np
 
 from . import methods as registry
 from . import scenarios
-from .batch import compiled_rollout
+from .batch import compiled_rollout, device_mesh, place
 from .rollout import Summary, Trajectory
 from .scenarios import families as suite
 
@@ -23,8 +23,14 @@ SEED = 100_000
 
 
 def run_method(stacked, params, method: str) -> tuple[Summary, Trajectory, float, float]:
-    """One method on a stacked family: summary, trajectory, compile seconds, run seconds."""
+    """One method on a stacked family: summary, trajectory, compile seconds, run seconds.
+
+    The scenes are sharded over the devices (a CPU's cores, see batch.cpu_device_per_core) when
+    they divide evenly; otherwise they run on one."""
     fn = compiled_rollout(method, True, 0, None)  # every scene leaf batched, params shared
+    mesh = device_mesh()
+    if stacked.theta0.shape[0] % mesh.size == 0:
+        stacked = place(stacked, 0, mesh)
     start = time.perf_counter()
     compiled = fn.lower(stacked, params).compile()
     compile_s = time.perf_counter() - start

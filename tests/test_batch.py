@@ -17,6 +17,7 @@ import jax.numpy as jnp
 import numpy as np
 import pytest
 from _shapes import quadrilaterals
+from jax.extend import core as jax_core
 
 import jaxposture as jp
 from jaxposture import batch, config
@@ -125,3 +126,59 @@ def test_sharded_over_four_cpu_devices_equals_one_device(short):
     assert len(many) == len(one)
     for a, b in zip(many, one):
         np.testing.assert_allclose(a, b, atol=1e-9)
+
+
+CORES = r"""
+import json, jax
+from jaxposture.batch import cpu_device_per_core
+first = cpu_device_per_core()
+again = cpu_device_per_core()  # the backend has not started, but the count is now chosen
+print(json.dumps([first, again, len(jax.devices("cpu")), cpu_device_per_core()]))
+"""
+
+
+@pytest.mark.parametrize("chosen", [None, "1"])
+def test_a_cpu_device_per_core_unless_the_user_chose(chosen):
+    """In a fresh process: one CPU device per usable core, set once; a count the user chose
+    (JAX_NUM_CPU_DEVICES) is kept; after the backend starts nothing changes."""
+    env = {k: v for k, v in os.environ.items() if k != "JAX_NUM_CPU_DEVICES"}
+    env["XLA_FLAGS"] = " ".join(f for f in env.get("XLA_FLAGS", "").split() if "host_platform_device_count" not in f)
+    env["JAX_PLATFORMS"] = "cpu"
+    if chosen:
+        env["JAX_NUM_CPU_DEVICES"] = chosen
+    out = subprocess.run([sys.executable, "-c", CORES], env=env, capture_output=True, text=True, timeout=120)
+    assert out.returncode == 0, out.stderr[-2000:]
+    first, again, devices, after_start = json.loads(out.stdout.strip().splitlines()[-1])
+    cores = len(os.sched_getaffinity(0))
+    expected = (True, False, cores, False) if chosen is None else (False, False, 1, False)
+    assert (first, again, devices, after_start) == expected
+
+
+LAPACK = {"cholesky", "triangular_solve", "lu", "eigh", "svd", "geqrf", "householder_product", "eig", "schur"}
+
+
+def _primitives(jaxpr) -> set[str]:
+    found = set()
+    for eqn in jaxpr.eqns:
+        found.add(eqn.primitive.name)
+        for sub in jax_core.jaxprs_in_params(eqn.params):
+            found |= _primitives(sub)
+    return found
+
+
+@pytest.mark.parametrize("family", ["clutter", "clutter3d"])
+def test_no_method_calls_lapack(family):
+    """No rollout of a registered method (behind the damper filter too) calls LAPACK: a LAPACK
+    call per matrix is slow under vmap, and in jaxlib 0.10.2 a program with LAPACK calls can hang
+    on several CPU devices (the 3-D damper's QP did, sharded over two; batch.cpu_device_per_core)."""
+    from jaxposture import methods, scenarios
+    from jaxposture.rollout import rollout
+
+    scene = suite.make_family(family, 1, seed=0, num_links=6, steps=5)[0]
+    built = scenarios.build_scene(scene)
+    for name in methods.names(suite.dimension_of(family)):
+        for safety in ("none", "damper"):
+            params = scenarios.build_params(scene.with_controller(method=name, safety=safety))
+            method = methods.with_safety(name, safety)
+            jaxpr = jax.make_jaxpr(lambda s, p, m=method: rollout(s, p, method=m))(built, params)
+            assert not _primitives(jaxpr.jaxpr) & LAPACK, (method, _primitives(jaxpr.jaxpr) & LAPACK)

@@ -5,6 +5,7 @@ from __future__ import annotations
 import argparse
 import sys
 
+from ..batch import cpu_device_per_core
 from ..core import compiling
 from ..scenarios import ConfigError
 from . import bench, compare, run, sweep, tune, view
@@ -24,6 +25,13 @@ def _synchronous_cpu_dispatch() -> None:
     jax.config.update("jax_cpu_enable_async_dispatch", False)
 
 
+def _start_jax() -> None:
+    """Before JAX's CPU client exists: synchronous dispatch and a CPU device per core (batches
+    are sharded over the cores, see :func:`jaxposture.batch.cpu_device_per_core`)."""
+    _synchronous_cpu_dispatch()
+    cpu_device_per_core()
+
+
 def build_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(
         prog="jaxposture", description=DESCRIPTION, formatter_class=argparse.RawDescriptionHelpFormatter
@@ -36,7 +44,7 @@ def build_parser() -> argparse.ArgumentParser:
 
 def main(argv: list[str] | None = None) -> int:
     args = build_parser().parse_args(argv)
-    _synchronous_cpu_dispatch()
+    _start_jax()
     try:
         compiling.use_default_emitters()  # a bad JAXPOSTURE_XLA_EMITTERS is refused before any work
     except ValueError as error:

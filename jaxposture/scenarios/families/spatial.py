@@ -66,16 +66,19 @@ def _tracker_poses(
     theta = angles.copy()
     poses = []
     for k in range(len(targets) - 1):
-        joints = _chain(lengths, theta)
+        # The frames once per step: before each joint (its world axes, Eq. 15, as
+        # spatial.kinematics.joint_axes) and after it (the link's direction, as _chain).
+        frame, axes, points = np.eye(3), [], [np.zeros(3)]
+        for length, (a1, a2) in zip(lengths, theta):
+            c, s = np.cos(a1), np.sin(a1)
+            axes += [frame[:, 2], -s * frame[:, 0] + c * frame[:, 1]]
+            frame = frame @ _rotation(a1, a2)
+            points.append(points[-1] + length * frame[:, 2])
+        joints = np.stack(points)
         if k % every == 0:
             poses.append(joints)
-        frames, frame = [], np.eye(3)
-        for a1, a2 in theta:  # the joints' world axes (Eq. 15, as spatial.kinematics.joint_axes)
-            c, s = np.cos(a1), np.sin(a1)
-            frames.append((frame[:, 2], -s * frame[:, 0] + c * frame[:, 1]))
-            frame = frame @ _rotation(a1, a2)
-        lever = joints[-1] - joints[:-1]
-        J = np.stack([np.cross(axis, r) for (w, u), r in zip(frames, lever) for axis in (w, u)], axis=1)
+        lever = np.repeat(joints[-1] - joints[:-1], 2, axis=0)  # each joint's two axes share a lever
+        J = np.ascontiguousarray(np.cross(np.stack(axes), lever).T)  # C order, as before: the same rounding in J Jᵀ
         motion = targets[k + 1] - joints[-1]
         step = J.T @ np.linalg.solve(J @ J.T + 1e-6 * np.eye(3), motion)
         step *= min(1.0, max_step / max(np.max(np.abs(step)), 1e-300))

@@ -90,7 +90,8 @@ for name, fn in (
 programs = {}
 for name, scenario in (("spatial_static", spatial), ("fig5_static", planar)):
     s = bench.batched_scene(scenarios.build_scene(scenario), args.batch)
-    s = place(s, bench._SCENE_AXES, device_mesh())  # the batch over the devices, as bench does
+    mesh = device_mesh()
+    s = place(s, bench._SCENE_AXES, mesh) if args.batch % mesh.size == 0 else s  # over the devices, as bench
     p = scenarios.build_params(scenario)
     start = time.perf_counter()
     compiled = compiled_rollout("posture", False, bench._SCENE_AXES, None).lower(s, p).compile()

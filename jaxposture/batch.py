@@ -87,25 +87,27 @@ def grid(params: ControllerParams, **values: Any) -> ControllerParams:
 
 
 def cpu_device_per_core() -> bool:
-    """Give JAX one CPU device per core this process may use, so that :func:`device_mesh` lays
-    a batch over every core; returns whether it set the count.
+    """Give JAX one CPU device per CPU this process may use (``os.sched_getaffinity``), so that
+    :func:`device_mesh` lays a batch over all of them; returns whether it set the count.
 
     XLA:CPU runs one program on about one core (measured: the Fig. 5 rollout at batch 4,096 ran
-    1.5× faster as two devices than as one on 2 cores; docs/performance.md), so on a CPU the
-    batch is better sharded like any multi-device batch. Call it right after ``import jax``,
-    before any JAX operation. It leaves alone a count you chose (``JAX_NUM_CPU_DEVICES``,
-    ``jax_num_cpu_devices``, or ``--xla_force_host_platform_device_count`` in ``XLA_FLAGS``) and a
-    JAX whose backend has already started.
+    1.5× faster as two devices than as one on 2 cores; docs/performance.md#a-cpu-device-per-core),
+    so on a CPU the batch is better sharded like any multi-device batch. Call it right after
+    ``import jax``, before any JAX operation. It leaves alone a count you chose
+    (``JAX_NUM_CPU_DEVICES``, ``jax_num_cpu_devices``, or ``--xla_force_host_platform_device_count``
+    in ``XLA_FLAGS``) and a JAX whose backend has already started. Several processes on one host
+    (``jax.distributed``) should each be pinned to their own CPUs, or they oversubscribe them.
     """
-    from jax._src import xla_bridge  # whether a backend exists: JAX has no public way to ask
-
     chosen = jax.config.jax_num_cpu_devices != -1 or "xla_force_host_platform_device_count" in os.environ.get(
         "XLA_FLAGS", ""
     )
-    if chosen or xla_bridge.backends_are_initialized():
+    if chosen:
         return False
-    cores = len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else os.cpu_count() or 1
-    jax.config.update("jax_num_cpu_devices", cores)
+    cpus = len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else os.cpu_count() or 1
+    try:
+        jax.config.update("jax_num_cpu_devices", cpus)
+    except RuntimeError:  # JAX refuses once its backend has started
+        return False
     return True
 
 
@@ -182,7 +184,7 @@ def _gather(tree: Any) -> Any:
     return jax.tree.map(np.asarray, tree)
 
 
-MEMORY_SHARE = 0.25  # of the devices' memory (or this host's available memory) one compiled call may use
+MEMORY_SHARE = 0.25  # of a device's memory (available_bytes) one compiled call may use, per device
 
 
 def program_bytes(compiled: Any) -> int:
@@ -193,17 +195,20 @@ def program_bytes(compiled: Any) -> int:
 
 
 def available_bytes(mesh: Mesh | None = None) -> int:
-    """Memory the mesh's devices have: each accelerator's own limit, or this host's available memory (CPU)."""
+    """Memory ONE device of the mesh has, as :func:`program_bytes` counts a sharded program (per
+    device): an accelerator's own limit, or this host's available memory shared by the mesh's
+    CPU devices on this host."""
     devices = list(mesh.devices.flat) if mesh is not None else jax.local_devices()
     stats = devices[0].memory_stats() if devices[0].platform != "cpu" else None
     if stats and "bytes_limit" in stats:
-        return int(stats["bytes_limit"]) * len(devices)
+        return int(stats["bytes_limit"])
     try:
         with open("/proc/meminfo") as f:
             info = {line.split(":")[0]: line.split()[1] for line in f}
-        return int(info["MemAvailable"]) * 1024
+        host = int(info["MemAvailable"]) * 1024
     except (OSError, KeyError, ValueError):
-        return os.sysconf("SC_PAGE_SIZE") * os.sysconf("SC_PHYS_PAGES")
+        host = os.sysconf("SC_PAGE_SIZE") * os.sysconf("SC_PHYS_PAGES")
+    return host // max(1, sum(d.process_index == jax.process_index() for d in devices))
 
 
 def batch_rollout(
@@ -226,8 +231,8 @@ def batch_rollout(
       method: null-space method (static).  keep_trajectory: also return per-step records
         (memory B × T); the default keeps only the :class:`Summary` per episode.
       chunk_size: episodes per compiled call, rounded up to a multiple of the device count;
-        by default all of B, or as many as use at most :data:`MEMORY_SHARE` of the devices'
-        memory by XLA's own account of the program (:func:`program_bytes`).
+        by default all of B, or as many as use at most :data:`MEMORY_SHARE` of each device's
+        memory (:func:`available_bytes`) by XLA's own account of the program (:func:`program_bytes`).
       mesh: devices to shard each chunk over (default: all devices).
       progress: called as ``progress(done, total)`` after each chunk.
     """

@@ -17,7 +17,6 @@ import jax.numpy as jnp
 import numpy as np
 import pytest
 from _shapes import quadrilaterals
-from jax.extend import core as jax_core
 
 import jaxposture as jp
 from jaxposture import batch, config
@@ -137,40 +136,32 @@ print(json.dumps([first, again, len(jax.devices("cpu")), cpu_device_per_core()])
 """
 
 
-@pytest.mark.parametrize("chosen", [None, "1"])
+@pytest.mark.parametrize("chosen", [None, "env", "flag"])
 def test_a_cpu_device_per_core_unless_the_user_chose(chosen):
-    """In a fresh process: one CPU device per usable core, set once; a count the user chose
-    (JAX_NUM_CPU_DEVICES) is kept; after the backend starts nothing changes."""
+    """In a fresh process: one CPU device per usable CPU, set once; a count the user chose
+    (JAX_NUM_CPU_DEVICES, or XLA_FLAGS beside other flags) is kept; after the backend starts
+    nothing changes."""
     env = {k: v for k, v in os.environ.items() if k != "JAX_NUM_CPU_DEVICES"}
-    env["XLA_FLAGS"] = " ".join(f for f in env.get("XLA_FLAGS", "").split() if "host_platform_device_count" not in f)
-    env["JAX_PLATFORMS"] = "cpu"
-    if chosen:
-        env["JAX_NUM_CPU_DEVICES"] = chosen
+    flags = [f for f in env.get("XLA_FLAGS", "").split() if "host_platform_device_count" not in f]
+    if chosen == "flag":
+        flags.insert(0, "--xla_force_host_platform_device_count=3")
+    env["XLA_FLAGS"], env["JAX_PLATFORMS"] = " ".join(flags), "cpu"
+    if chosen == "env":
+        env["JAX_NUM_CPU_DEVICES"] = "1"
     out = subprocess.run([sys.executable, "-c", CORES], env=env, capture_output=True, text=True, timeout=120)
     assert out.returncode == 0, out.stderr[-2000:]
     first, again, devices, after_start = json.loads(out.stdout.strip().splitlines()[-1])
-    cores = len(os.sched_getaffinity(0))
-    expected = (True, False, cores, False) if chosen is None else (False, False, 1, False)
-    assert (first, again, devices, after_start) == expected
-
-
-LAPACK = {"cholesky", "triangular_solve", "lu", "eigh", "svd", "geqrf", "householder_product", "eig", "schur"}
-
-
-def _primitives(jaxpr) -> set[str]:
-    found = set()
-    for eqn in jaxpr.eqns:
-        found.add(eqn.primitive.name)
-        for sub in jax_core.jaxprs_in_params(eqn.params):
-            found |= _primitives(sub)
-    return found
+    cpus = len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else os.cpu_count()
+    expected = {None: (True, False, cpus, False), "env": (False, False, 1, False), "flag": (False, False, 3, False)}
+    assert (first, again, devices, after_start) == expected[chosen]
 
 
 @pytest.mark.parametrize("family", ["clutter", "clutter3d"])
 def test_no_method_calls_lapack(family):
-    """No rollout of a registered method (behind the damper filter too) calls LAPACK: a LAPACK
-    call per matrix is slow under vmap, and in jaxlib 0.10.2 a program with LAPACK calls can hang
-    on several CPU devices (the 3-D damper's QP did, sharded over two; batch.cpu_device_per_core)."""
+    """No rollout of a registered method (behind the damper filter too) lowers to a LAPACK call
+    on CPU (every one is a ``lapack_…`` custom call): a LAPACK call per matrix is slow under vmap,
+    and in jaxlib 0.10.2 a program with LAPACK calls can hang on several CPU devices (the 3-D
+    damper's QP did, sharded over two; batch.cpu_device_per_core)."""
     from jaxposture import methods, scenarios
     from jaxposture.rollout import rollout
 
@@ -180,5 +171,5 @@ def test_no_method_calls_lapack(family):
         for safety in ("none", "damper"):
             params = scenarios.build_params(scene.with_controller(method=name, safety=safety))
             method = methods.with_safety(name, safety)
-            jaxpr = jax.make_jaxpr(lambda s, p, m=method: rollout(s, p, method=m))(built, params)
-            assert not _primitives(jaxpr.jaxpr) & LAPACK, (method, _primitives(jaxpr.jaxpr) & LAPACK)
+            text = jax.jit(lambda s, p, m=method: rollout(s, p, method=m)).lower(built, params).as_text()
+            assert "lapack_" not in text, method

@@ -124,6 +124,8 @@ def test_inverse_spd_is_numpy_inverse(n, condition):
     got = np.asarray(linalg.inverse_spd(jnp.asarray(A)))
     want = np.linalg.inv(A)
     assert np.max(np.abs(got - want)) <= 1e-13 * condition * np.max(np.abs(want))
+    single = np.asarray(linalg.inverse_spd(jnp.asarray(A, jnp.float32)), np.float64)  # as the CLI runs
+    assert np.max(np.abs(single - want)) <= 8 * n * np.finfo(np.float32).eps * condition * np.max(np.abs(want))
     dA = rng.normal(size=(n, n))
     dA = (dA + dA.T) / 2
     _, tangent = jax.jvp(linalg.inverse_spd, (jnp.asarray(A),), (jnp.asarray(dA),))

@@ -124,6 +124,7 @@ def inverse_spd(A: jax.Array) -> jax.Array:
     CPU, and in jaxlib 0.10.2 a program with LAPACK calls can hang when it runs on several CPU
     devices at once (seen with the 3-D damper's QP sharded over two; batch.cpu_device_per_core).
     """
+    assert A.ndim == 2 and A.shape[0] == A.shape[1], f"A must be (n, n), got {A.shape}"
     n = A.shape[-1]
     M = jnp.concatenate([A, jnp.eye(n, dtype=A.dtype)], axis=-1)
     rows = jnp.arange(n)
@@ -154,7 +155,7 @@ def pseudoinverse(J: jax.Array, damping: jax.Array, singular_threshold: jax.Arra
     elif m == 3:
         inv = _inverse_spd_3x3(A)
     else:
-        inv = jnp.linalg.inv(A)
+        inv = inverse_spd(A)
     return J.T @ inv
 
 

@@ -21,7 +21,7 @@ import numpy as np
 from _common import ROOT
 
 from jaxposture import arms, bench, scenarios
-from jaxposture.batch import compiled_rollout, cpu_device_per_core, device_mesh, place
+from jaxposture.batch import compiled_rollout, cpu_device_per_core, place_evenly
 from jaxposture.core import compiling
 from jaxposture.spatial import contact
 from jaxposture.spatial import geometry as g3
@@ -90,8 +90,7 @@ for name, fn in (
 programs = {}
 for name, scenario in (("spatial_static", spatial), ("fig5_static", planar)):
     s = bench.batched_scene(scenarios.build_scene(scenario), args.batch)
-    mesh = device_mesh()
-    s = place(s, bench._SCENE_AXES, mesh) if args.batch % mesh.size == 0 else s  # over the devices, as bench
+    s = place_evenly(s, bench._SCENE_AXES)  # over the devices, as bench
     p = scenarios.build_params(scenario)
     start = time.perf_counter()
     compiled = compiled_rollout("posture", False, bench._SCENE_AXES, None).lower(s, p).compile()

@@ -47,11 +47,14 @@ def _full_axes(axes: Any, tree: Any) -> Any:
 
 def batch_size(tree: Any, axes: Any) -> int | None:
     """The common leading size of the leaves marked 0 in ``axes``; None when nothing is batched."""
-    sizes = {
-        np.shape(x)[0]
-        for ax, x in zip(jax.tree.leaves(_full_axes(axes, tree), is_leaf=_is_none), jax.tree.leaves(tree))
-        if ax is not None
-    }
+    sizes = set()
+    # tree.map, not a zip of leaves: an absent optional field (None) is a leaf of the axes only
+    jax.tree.map(
+        lambda ax, x: None if ax is None or x is None else sizes.add(np.shape(x)[0]),
+        _full_axes(axes, tree),
+        tree,
+        is_leaf=_is_none,
+    )
     if len(sizes) > 1:
         raise ValueError(f"batched leaves disagree on the batch size: {sorted(sizes)}")
     return sizes.pop() if sizes else None
@@ -174,6 +177,13 @@ def place(tree: Any, axes: Any, mesh: Mesh | None) -> Any:
         return jax.make_array_from_callback(x.shape, sharding, lambda index: x[index])
 
     return jax.tree.map(put, _full_axes(axes, tree), tree, is_leaf=_is_none)
+
+
+def place_evenly(tree: Any, axes: Any, mesh: Mesh | None = None) -> Any:
+    """:func:`place` over ``mesh`` (default: this process's devices) when the batch divides
+    evenly over it; otherwise the tree as it is (one device runs it all)."""
+    mesh = device_mesh(jax.local_devices()) if mesh is None else mesh
+    return place(tree, axes, mesh) if batch_size(tree, axes) % mesh.size == 0 else tree
 
 
 def _gather(tree: Any) -> Any:

@@ -16,7 +16,7 @@ import numpy as np
 
 from . import scenarios
 from .arms import clearance
-from .batch import compiled_rollout, device_mesh, place, program_bytes
+from .batch import compiled_rollout, place_evenly, program_bytes
 from .core import compiling
 from .scenarios import Scenario
 from .scene import Scene
@@ -51,8 +51,7 @@ def throughput(scenario: Scenario, batch: int, steps: int, method: str = "postur
     scene = batched_scene(scenarios.build_scene(scenario), batch)
     params = scenarios.build_params(scenario)
     fn = compiled_rollout(method, False, _SCENE_AXES, None)
-    mesh = device_mesh()
-    scene = place(scene, _SCENE_AXES, mesh) if batch % mesh.size == 0 else scene
+    scene = place_evenly(scene, _SCENE_AXES)
     start = time.perf_counter()
     compiled = fn.lower(scene, params).compile()
     compile_s = time.perf_counter() - start

@@ -17,18 +17,13 @@ scene) and writes its results into a folder under runs/; `jaxposture view` shows
 browser. `jaxposture COMMAND --help` says more."""
 
 
-def _synchronous_cpu_dispatch() -> None:
-    """Run CPU computations synchronously: an on-line control step then costs ~30 µs instead of
-    ~100 µs of dispatch. JAX reads this only before its CPU client exists, so it is set first."""
+def _start_jax() -> None:
+    """Before JAX's CPU client exists (it reads these only then): synchronous dispatch, so an
+    on-line control step costs ~30 µs instead of ~100 µs of dispatch, and a CPU device per core
+    (batches are sharded over the cores, :func:`jaxposture.batch.cpu_device_per_core`)."""
     import jax
 
     jax.config.update("jax_cpu_enable_async_dispatch", False)
-
-
-def _start_jax() -> None:
-    """Before JAX's CPU client exists: synchronous dispatch and a CPU device per core (batches
-    are sharded over the cores, see :func:`jaxposture.batch.cpu_device_per_core`)."""
-    _synchronous_cpu_dispatch()
     cpu_device_per_core()
 
 

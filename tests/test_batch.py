@@ -20,6 +20,7 @@ from _shapes import quadrilaterals
 
 import jaxposture as jp
 from jaxposture import batch, config
+from jaxposture.core import compiling
 from jaxposture.scenarios import families as suite
 
 _rollout = jax.jit(jp.rollout, static_argnames=("method", "keep_trajectory"))
@@ -70,6 +71,26 @@ def test_a_batch_too_big_for_memory_is_chunked_automatically(short, monkeypatch)
     assert len(calls) >= 3 and calls[-1] == 6, calls
     for a, b in zip(whole, chunked):
         np.testing.assert_allclose(a, b, atol=1e-9)
+
+
+def test_a_second_batch_of_the_same_shape_is_not_compiled_again(short, monkeypatch):
+    """The same program serves new values (and gives their results); a new shape compiles anew."""
+    scene = config.build_scene(short, jnp.float64)
+    params = config.build_params(short, jnp.float64)
+    near = batch.grid(params, safe_distance=[0.1, 0.2])
+    far = batch.grid(params, safe_distance=[0.6, 0.9])
+    first, _ = batch.batch_rollout(scene, near)
+    compiles = []
+    lower = compiling._Jit.lower
+    monkeypatch.setattr(compiling._Jit, "lower", lambda self, *a, **k: compiles.append(1) or lower(self, *a, **k))
+    second, _ = batch.batch_rollout(scene, far)
+    assert compiles == []
+    for i in range(2):
+        p = jax.tree.map(lambda x, i=i: x[i], far)
+        np.testing.assert_allclose(second.min_clearance[i], _rollout(scene, p)[0].min_clearance, atol=1e-9)
+    assert not np.allclose(first.min_clearance, second.min_clearance)
+    batch.batch_rollout(scene, batch.grid(params, safe_distance=[0.1, 0.2, 0.3]))
+    assert len(compiles) == 1
 
 
 def test_scene_batch_of_a_family_equals_a_loop(short):
@@ -156,8 +177,8 @@ def test_a_cpu_device_per_core_unless_the_user_chose(chosen):
     assert (first, again, devices, after_start) == expected[chosen]
 
 
-@pytest.mark.parametrize("family", ["clutter", "clutter3d"])
-def test_no_method_calls_lapack(family):
+@pytest.mark.parametrize("dimension", [2, 3])
+def test_no_method_calls_lapack(dimension):
     """No rollout of a registered method (behind the damper filter too) lowers to a LAPACK call
     on CPU (every one is a ``lapack_…`` custom call): a LAPACK call per matrix is slow under vmap,
     and in jaxlib 0.10.2 a program with LAPACK calls can hang on several CPU devices (the 3-D
@@ -165,9 +186,11 @@ def test_no_method_calls_lapack(family):
     from jaxposture import methods, scenarios
     from jaxposture.rollout import rollout
 
-    scene = suite.make_family(family, 1, seed=0, num_links=6, steps=5)[0]
+    # 3-D: the boxes of spatial_static, whose kernel traces in a fraction of a hull's time.
+    path = {2: "fig6_dynamic.toml", 3: "spatial_static.toml"}[dimension]
+    scene = dataclasses.replace(scenarios.load(Path(__file__).parents[1] / "configs" / path), steps=5)
     built = scenarios.build_scene(scene)
-    for name in methods.names(suite.dimension_of(family)):
+    for name in methods.names(dimension):
         for safety in ("none", "damper"):
             params = scenarios.build_params(scene.with_controller(method=name, safety=safety))
             method = methods.with_safety(name, safety)

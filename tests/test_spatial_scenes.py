@@ -38,11 +38,15 @@ def run_cli(*argv):
 def episodes():
     """(scenario, {method: (summary, trajectory)}) per built-in 3-D scene, as the CLI rolls out."""
     out = {}
-    for path in (STATIC, DYNAMIC):
+    # The methods the tests below read (each a 3-D program of its own to compile).
+    for path, names in (
+        (STATIC, ("posture-paper", "pseudoinverse")),
+        (DYNAMIC, ("posture", "posture-paper", "pseudoinverse")),
+    ):
         scenario = config.load(path)
         scene = config.build_scene(scenario)
         runs = {}
-        for m in ("posture", "posture-paper", "pseudoinverse"):
+        for m in names:
             params = config.build_params(scenario.with_controller(method=m))  # each with its own defaults
             runs[m] = episode.jitted_rollout(scene, params, method=jp.METHODS[m])
         out[path.stem] = (scenario, runs)

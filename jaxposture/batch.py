@@ -14,7 +14,6 @@ batch axis of each chunk is laid out over a 1-D :class:`jax.sharding.Mesh` with 
 
 from __future__ import annotations
 
-import collections
 import dataclasses
 import functools
 import itertools
@@ -195,25 +194,6 @@ def _gather(tree: Any) -> Any:
     return jax.tree.map(np.asarray, tree)
 
 
-_PROGRAMS: collections.OrderedDict = collections.OrderedDict()
-_PROGRAMS_KEPT = 8  # compiled batch programs kept for later calls, the least recently used dropped
-
-
-def _program(fn: Callable, scene: Any, params: Any) -> Any:
-    """``fn`` compiled for these inputs' tree, shapes, dtypes and shardings, and kept: jit caches
-    its own calls, not a ``lower().compile()`` (which :func:`batch_rollout` needs, for the memory
-    account), so a second batch of the same shape would compile again."""
-    leaves, tree = jax.tree.flatten((scene, params))
-    key = (fn, tree, tuple((jax.typeof(x), getattr(x, "sharding", None)) for x in leaves))
-    if key in _PROGRAMS:
-        _PROGRAMS.move_to_end(key)
-    else:
-        _PROGRAMS[key] = fn.lower(scene, params).compile()
-        if len(_PROGRAMS) > _PROGRAMS_KEPT:
-            _PROGRAMS.popitem(last=False)
-    return _PROGRAMS[key]
-
-
 MEMORY_SHARE = 0.25  # of a device's memory (available_bytes) one compiled call may use, per device
 
 
@@ -282,7 +262,7 @@ def batch_rollout(
     def program(chunk):
         s = place(_take(scene, scene_axes, 0, chunk, total), scene_axes, mesh)
         p = place(_take(params, params_axes, 0, chunk, total), params_axes, mesh)
-        return _program(fn, s, p)
+        return fn.lower(s, p).compile()
 
     run = program(chunk)
     if chunk_size is None:  # chunked automatically: one call may use a share of the memory

@@ -20,7 +20,6 @@ from _shapes import quadrilaterals
 
 import jaxposture as jp
 from jaxposture import batch, config
-from jaxposture.core import compiling
 from jaxposture.scenarios import families as suite
 
 _rollout = jax.jit(jp.rollout, static_argnames=("method", "keep_trajectory"))
@@ -71,26 +70,6 @@ def test_a_batch_too_big_for_memory_is_chunked_automatically(short, monkeypatch)
     assert len(calls) >= 3 and calls[-1] == 6, calls
     for a, b in zip(whole, chunked):
         np.testing.assert_allclose(a, b, atol=1e-9)
-
-
-def test_a_second_batch_of_the_same_shape_is_not_compiled_again(short, monkeypatch):
-    """The same program serves new values (and gives their results); a new shape compiles anew."""
-    scene = config.build_scene(short, jnp.float64)
-    params = config.build_params(short, jnp.float64)
-    near = batch.grid(params, safe_distance=[0.1, 0.2])
-    far = batch.grid(params, safe_distance=[0.6, 0.9])
-    first, _ = batch.batch_rollout(scene, near)
-    compiles = []
-    lower = compiling._Jit.lower
-    monkeypatch.setattr(compiling._Jit, "lower", lambda self, *a, **k: compiles.append(1) or lower(self, *a, **k))
-    second, _ = batch.batch_rollout(scene, far)
-    assert compiles == []
-    for i in range(2):
-        p = jax.tree.map(lambda x, i=i: x[i], far)
-        np.testing.assert_allclose(second.min_clearance[i], _rollout(scene, p)[0].min_clearance, atol=1e-9)
-    assert not np.allclose(first.min_clearance, second.min_clearance)
-    batch.batch_rollout(scene, batch.grid(params, safe_distance=[0.1, 0.2, 0.3]))
-    assert len(compiles) == 1
 
 
 def test_scene_batch_of_a_family_equals_a_loop(short):

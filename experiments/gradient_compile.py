@@ -5,9 +5,10 @@
 Compiles, without running, on the Fig. 5 scene cut to 50 steps (float64): the tuning loss and its
 gradient (`tune.loss_and_grad`, forward mode, and the same by reverse mode, jax.value_and_grad of
 `tune.loss`, for the ratio), the forward rollout of each method, and the gradient of a
-rollout's minimum clearance; prints process CPU seconds (trace, lowering and XLA's compile) and
-wall seconds for each, and the CPU time of one tuning loss + gradient on 8 suite scenes, both ways. To compare two
-versions of the code, run this at each (`git checkout <commit>`) on an otherwise idle machine.
+rollout's minimum clearance; prints process CPU seconds (trace, lowering and XLA's compile, each
+and in all) and wall seconds for each, and the CPU time of one tuning loss + gradient on 8 suite
+scenes, both ways. To compare two versions of the code, run this at each (`git checkout <commit>`)
+on an otherwise idle machine.
 """
 
 import time
@@ -29,8 +30,20 @@ one = jax.tree.map(lambda x: x[0], scene)
 
 def timed(name, fn, *args):
     cpu, wall = time.process_time(), time.perf_counter()
-    fn.lower(*args).compile()
-    print(f"{name:36s} {time.process_time() - cpu:7.2f} s CPU {time.perf_counter() - wall:7.2f} s wall", flush=True)
+    traced = fn.trace(*args)
+    traced_at = time.process_time()
+    lowered = traced.lower()
+    lowered_at = time.process_time()
+    lowered.compile()
+    end = time.process_time()
+    print(
+        f"{name:36s} {end - cpu:7.2f} s CPU {time.perf_counter() - wall:7.2f} s wall"
+        f"  (trace {traced_at - cpu:5.2f}, lower {lowered_at - traced_at:5.2f}, XLA {end - lowered_at:5.2f})",
+        flush=True,
+    )
+
+
+jax.jit(lambda x: x + 1)(1.0)  # JAX's backend started before the first timing
 
 
 reverse = compiling.jit(jax.value_and_grad(tune.loss), static_argnames=("weights", "method"))

@@ -77,7 +77,10 @@ class _Jit:
     def lower(self, *args: Any, **kwargs: Any):
         return self._get().lower(*args, **kwargs)
 
+    def trace(self, *args: Any, **kwargs: Any):
+        return self._get().trace(*args, **kwargs)
+
 
 def jit(fun: Callable, **kwargs: Any) -> Callable:
-    """``jax.jit(fun, **kwargs)``, compiled with :func:`compiler_options` (call it, or ``.lower``)."""
+    """``jax.jit(fun, **kwargs)``, compiled with :func:`compiler_options` (call it, or ``.trace``, ``.lower``)."""
     return _Jit(fun, **kwargs)

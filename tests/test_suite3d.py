@@ -68,9 +68,9 @@ def test_compare_on_a_3d_family_is_what_single_rollouts_give():
     assert stacked.theta0.shape == (2, LINKS, 2)
     for row in rows:
         mins, ok = [], []
-        for i, s in enumerate(scenarios):  # each scene as stacked (padded alike): one program for both
-            params = config.build_params(s.with_controller(method=row["method"]))
-            summary, _ = _run(jax.tree.map(lambda x, i=i: x[i], stacked), params, method=row["method"])
+        for s in scenarios:
+            scenario = s.with_controller(method=row["method"])
+            summary, _ = _run(config.build_scene(scenario), config.build_params(scenario), method=row["method"])
             mins.append(float(summary.min_clearance))
             ok.append(int(summary.first_contact_step) < 0 and float(summary.max_tracking_error) <= 1e-3 * s.reach)
         assert row["mean_min_clearance"] == pytest.approx(np.mean(mins), abs=1e-4), row["method"]

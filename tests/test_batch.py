@@ -166,8 +166,8 @@ def test_no_method_calls_lapack(dimension):
     from jaxposture.rollout import rollout
 
     # 3-D: the boxes of spatial_static, whose kernel traces in a fraction of a hull's time.
-    path = {2: "fig6_dynamic.toml", 3: "spatial_static.toml"}[dimension]
-    scene = dataclasses.replace(scenarios.load(Path(__file__).parents[1] / "configs" / path), steps=5)
+    path = {2: FIG6, 3: FIG6.with_name("spatial_static.toml")}[dimension]
+    scene = dataclasses.replace(scenarios.load(path), steps=5)
     built = scenarios.build_scene(scene)
     for name in methods.names(dimension):
         for safety in ("none", "damper"):

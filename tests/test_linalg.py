@@ -65,13 +65,16 @@ def test_smallest_eigenvalue_where_eigenvalues_meet(eigenvalues, dtype):
     np.testing.assert_allclose(np.trace(gradient, axis1=1, axis2=2), 1.0, rtol=1e-4)  # d λ / d(tI) = 1
 
 
-def _reference_pseudoinverse(J, damping, threshold):
-    """The pseudoinverse as the package computed it before its closed forms: LAPACK's eigvalsh and inv."""
+def _reference_pseudoinverse(J, damping, threshold, eps=None):
+    """The pseudoinverse as the package computed it before its closed forms: LAPACK's eigvalsh and
+    inv. ``eps``: the machine epsilon of its rounding-noise floor (default: J's dtype's), so that a
+    float64 J can give the exact value of the float32 formula."""
+    eps = jnp.finfo(J.dtype).eps if eps is None else eps
     JJt = J @ J.T
     sigma_sq = jnp.maximum(jnp.linalg.eigvalsh(JJt)[0], 0.0)
     lam_sq = damping**2 * jnp.maximum(1.0 - sigma_sq / threshold**2, 0.0)
-    scale = 64 * jnp.finfo(J.dtype).eps * jnp.trace(JJt)
-    lam_sq = lam_sq + jnp.where(sigma_sq <= scale, jnp.maximum(scale, jnp.finfo(J.dtype).eps), 0.0)
+    scale = 64 * eps * jnp.trace(JJt)
+    lam_sq = lam_sq + jnp.where(sigma_sq <= scale, jnp.maximum(scale, eps), 0.0)
     return J.T @ jnp.linalg.inv(JJt + lam_sq * jnp.eye(3, dtype=J.dtype))
 
 
@@ -99,10 +102,17 @@ def test_the_damped_pseudoinverse_equals_lapacks_when_ill_conditioned(singular_v
     V = np.linalg.qr(rng.normal(size=(100, 18, 18)))[0][:, :, :3]
     J = jnp.asarray(np.einsum("bij,j,bkj->bik", U, np.asarray(singular_values), V), jnp.float32)
     damping, threshold = jnp.float32(0.05), jnp.float32(0.1)
-    ours = jax.vmap(lambda j: linalg.pseudoinverse(j, damping, threshold))(J)
-    reference = jax.vmap(lambda j: _reference_pseudoinverse(j, damping, threshold))(J)
+    ours = np.asarray(jax.vmap(lambda j: linalg.pseudoinverse(j, damping, threshold))(J), np.float64)
+    lapack = np.asarray(jax.vmap(lambda j: _reference_pseudoinverse(j, damping, threshold))(J), np.float64)
+    # The oracle: the same float32 formula evaluated in float64 (LAPACK). Against it, ours is as
+    # accurate as LAPACK in float32 (the two float32 results differ by ~1e-3 of the largest entry,
+    # by a little more or less on different CPUs).
+    eps32 = float(np.finfo(np.float32).eps)
+    exact = np.asarray(jax.vmap(lambda j: _reference_pseudoinverse(j, 0.05, 0.1, eps32))(jnp.asarray(J, jnp.float64)))
     assert np.all(np.isfinite(ours))
-    np.testing.assert_allclose(ours, reference, rtol=0, atol=1e-3 * float(np.max(np.abs(reference))))
+    error, lapack_error = (np.max(np.abs(x - exact)) / np.max(np.abs(exact)) for x in (ours, lapack))
+    assert error <= max(1.5 * lapack_error, 1e-5), (error, lapack_error)
+    assert error < 3e-3
 
 
 def test_the_3d_pseudoinverse_equals_numpys_away_from_singularities():

@@ -55,11 +55,21 @@ def test_gradient_and_hessian_match_finite_differences(name):
     np.testing.assert_allclose(hessian[smooth], fd2[smooth], atol=1e-4)
 
 
-def test_values_under_differentiation_are_the_fast_values():
-    """Differentiated, every output is still the fast loop's (to rounding), not its closed form's."""
-    plain = jax.jit(jax.vmap(lambda x: geometry.escape_terms(x[:2], x[2:], SQUARE)))(X)
-    primal = jax.jit(
-        jax.vmap(lambda x: jax.jvp(lambda y: geometry.escape_terms(y[:2], y[2:], SQUARE), (x,), (jnp.ones(4),))[0])
-    )(X)
-    for a, b in zip(plain, primal):
-        np.testing.assert_allclose(a, b, rtol=1e-13, atol=1e-15)
+OUTPUTS = {
+    "signed_distance": lambda x: geometry.signed_distance(x[:2], x[2:], SQUARE),
+    "escape_terms": lambda x: geometry.escape_terms(x[:2], x[2:], SQUARE),
+    "turning_terms": lambda x: geometry.turning_terms(x[:2], x[2:], SQUARE),
+    "signed_segment_polygon_distance": lambda x: geometry.signed_segment_polygon_distance(x[:2], x[2:], SQUARE),
+    "segment_polygon_distance": lambda x: geometry.segment_polygon_distance(x[:2], x[2:], SQUARE),
+}
+
+
+@pytest.mark.parametrize("name", sorted(OUTPUTS))
+def test_values_under_differentiation_are_the_fast_values(name):
+    """Differentiated, the outputs come from the closed forms (geometry._exact_jvp): they equal
+    the fast loop's to rounding, so a rollout under jvp or grad follows the plain one."""
+    f = OUTPUTS[name]
+    plain = jax.jit(jax.vmap(f))(X)
+    primal = jax.jit(jax.vmap(lambda x: jax.jvp(f, (x,), (jnp.ones(4),))[0]))(X)
+    for a, b in zip(jax.tree.leaves(plain), jax.tree.leaves(primal)):
+        np.testing.assert_allclose(a, b, rtol=1e-12, atol=1e-14)

@@ -180,7 +180,7 @@ def _selection(p0: Array, p1: Array, vertices: Array) -> _Selection:
     with array reductions rather than the unrolled loop. A reduction is computed once, so the
     pair (edge, kind) always comes from one argmin: XLA copies an unrolled chain into each of
     its consumers, where rounding can break a tie differently in each copy (seen: a wrong
-    Hessian). Used only by the derivative rules; the values still come from the fast loop."""
+    Hessian). Used only by the derivative rules (:func:`_exact_jvp`)."""
     dtype = vertices.dtype
     dot = lambda u, v: u[..., 0] * v[..., 0] + u[..., 1] * v[..., 1]
     cross = lambda u, v: u[..., 0] * v[..., 1] - u[..., 1] * v[..., 0]
@@ -298,18 +298,14 @@ def _pair_formula(a: Array, b: Array, vertices: Array, sel: _Selection) -> dict[
     )
 
 
-def _exact_jvp(primals, tangents, values, outputs):
-    """(values, tangents) for a custom JVP: ``values`` as the fast code computed them (from
-    inputs under ``stop_gradient``), derivatives of every order those of ``outputs(p0, p1,
-    vertices)``, the closed forms of :func:`_pair_formula` with the choices held. Each output is
-    value + (closed form - stop_gradient(closed form)): exactly the fast value, with the closed
-    form's derivatives; so a gradient of a gradient (the potential-field baseline's, under
-    tuning) never differentiates the unrolled loop either."""
-
-    def exact(*x):
-        return jax.tree.map(lambda fast, o: fast + (o - jax.lax.stop_gradient(o)), values, outputs(*x))
-
-    return jax.jvp(exact, primals, tangents)
+def _exact_jvp(primals, tangents, outputs):
+    """(values, tangents) for a custom JVP: those of ``outputs(p0, p1, vertices)``, the closed
+    forms of :func:`_pair_formula` with the choices held, so derivatives of every order are the
+    closed forms' (a gradient of a gradient, the potential-field baseline's under tuning, never
+    differentiates the unrolled loop). The values too: equal to the fast code's to rounding, and
+    the unrolled loop stays out of every derivative program (XLA copies its chain into each of
+    the many consumers a derivative has: 3-4× the operations to compile)."""
+    return jax.jvp(outputs, primals, tangents)
 
 
 def _held(primals):
@@ -524,26 +520,25 @@ def _unsigned_values(contact):
     meet = sep <= 0
     h = _vector(*[jnp.where(meet, c, x) for c, x in zip(common, h)])
     k = _vector(*[jnp.where(meet, c, x) for c, x in zip(common, k)])
-    return (jnp.where(meet, 0.0, safe_sqrt(best)), h, k), meet
+    return jnp.where(meet, 0.0, safe_sqrt(best)), h, k
 
 
 @jax.custom_jvp
 def _unsigned(p0, p1, vertices):
-    return _unsigned_values(_contact(p0, p1, vertices))[0]
+    return _unsigned_values(_contact(p0, p1, vertices))
 
 
 @_unsigned.defjvp
 def _unsigned_jvp(primals, tangents):
-    held = _held(primals)
-    values, meet = _unsigned_values(_contact(*held))
-    selection = _selection(*held)
+    selection = _selection(*_held(primals))
 
     def outputs(a, b, v):
         f = _pair_formula(a, b, v, selection)
+        meet = jax.lax.stop_gradient(f["separation"]) <= 0
         h, k = jnp.where(meet, f["common"], f["h"]), jnp.where(meet, f["common"], f["k"])
         return jnp.where(meet, 0.0, f["distance"]), h, k
 
-    return _exact_jvp(primals, tangents, values, outputs)
+    return _exact_jvp(primals, tangents, outputs)
 
 
 def signed_segment_polygon_distance(p0: Array, p1: Array, vertices: Array) -> tuple[Array, Array, Array, Array]:
@@ -578,9 +573,8 @@ def signed_segment_polygon_distance(p0: Array, p1: Array, vertices: Array) -> tu
     return _signed(p0, p1, vertices)
 
 
-def _signed_values(p0, p1, vertices, select=False):
-    """The outputs of signed_segment_polygon_distance, and (with ``select``) what its derivative
-    rule needs: (separated, reliable, the two passes' selections)."""
+def _signed_values(p0, p1, vertices):
+    """The outputs of signed_segment_polygon_distance, by the fast loop."""
     first = _contact(p0, p1, vertices)
     _, (hx, hy), (kx, ky), sep, (ex, ey), _ = first[:6]
     separated = sep > 0
@@ -602,20 +596,23 @@ def _signed_values(p0, p1, vertices, select=False):
     )
     h = _vector(jnp.where(separated, hx, cx - depth * ex), jnp.where(separated, hy, cy - depth * ey))
     k = _vector(jnp.where(separated, kx, cx), jnp.where(separated, ky, cy))
-    values = jnp.where(separated, distance, -depth), h, k, normal
-    if not select:
-        return values, None
-    return values, (separated, reliable, _selection(p0, p1, vertices), _selection(p0 + shift, p1 + shift, vertices))
+    return jnp.where(separated, distance, -depth), h, k, normal
 
 
 @jax.custom_jvp
 def _signed(p0, p1, vertices):
-    return _signed_values(p0, p1, vertices)[0]
+    return _signed_values(p0, p1, vertices)
 
 
 @_signed.defjvp
 def _signed_jvp(primals, tangents):
-    values, (separated, reliable, first, second) = _signed_values(*_held(primals), select=True)
+    held = _held(primals)
+    first = _selection(*held)
+    f = _pair_formula(*held, first)
+    separated = f["separation"] > 0
+    shift = jnp.where(separated, 0.0, -f["separation"]) * f["escape"]
+    second = _selection(held[0] + shift, held[1] + shift, held[2])
+    reliable = _reliable(*held, separated, f["distance"])
 
     def outputs(a, b, v):  # the same two passes, with both passes' choices held
         f = _pair_formula(a, b, v, first)
@@ -628,7 +625,7 @@ def _signed_jvp(primals, tangents):
         k = jnp.where(separated, f["k"], c)
         return jnp.where(separated, f["distance"], -depth), h, k, normal
 
-    return _exact_jvp(primals, tangents, values, outputs)
+    return _exact_jvp(primals, tangents, outputs)
 
 
 def _reliable(p0: Array, p1: Array, vertices: Array, separated: Array, distance: Array) -> Array:
@@ -652,16 +649,13 @@ def signed_distance(p0: Array, p1: Array, vertices: Array) -> Array:
 
 @signed_distance.defjvp
 def _signed_distance_jvp(primals, tangents):
-    held = _held(primals)
-    best, _, _, sep, _, _ = _contact(*held)
-    separated = sep > 0
-    selection = _selection(*held)
+    selection = _selection(*_held(primals))
 
     def outputs(a, b, v):
         f = _pair_formula(a, b, v, selection)
-        return jnp.where(separated, f["distance"], f["separation"])
+        return jnp.where(jax.lax.stop_gradient(f["separation"]) > 0, f["distance"], f["separation"])
 
-    return _exact_jvp(primals, tangents, jnp.where(separated, safe_sqrt(best), sep), outputs)
+    return _exact_jvp(primals, tangents, outputs)
 
 
 def _escape_values(p0, p1, vertices, contact):
@@ -672,8 +666,7 @@ def _escape_values(p0, p1, vertices, contact):
     inv_distance = safe_inverse(jnp.where(reliable, distance, 1.0))
     nx = jnp.where(reliable, (hx - kx) * inv_distance, ex)
     ny = jnp.where(reliable, (hy - ky) * inv_distance, ey)
-    values = jnp.where(separated, distance, sep), jnp.where(separated, hx, cx), jnp.where(separated, hy, cy), nx, ny
-    return values, separated, reliable
+    return jnp.where(separated, distance, sep), jnp.where(separated, hx, cx), jnp.where(separated, hy, cy), nx, ny
 
 
 @jax.custom_jvp
@@ -690,24 +683,25 @@ def escape_terms(p0: Array, p1: Array, vertices: Array, edges=None) -> tuple[Arr
 
     ``edges``: optionally the polygon's :func:`edge_rows`, as for :func:`turning_terms`.
     """
-    return _escape_values(p0, p1, vertices, _contact(p0, p1, vertices, edges=edges))[0]
+    return _escape_values(p0, p1, vertices, _contact(p0, p1, vertices, edges=edges))
 
 
 @escape_terms.defjvp
 def _escape_terms_jvp(primals, tangents):
-    held = _held(primals)
-    values, separated, reliable = _escape_values(*held[:3], _contact(*held[:3], edges=held[3]))
-    selection = _selection(*held[:3])
+    held = _held(primals[:3])
+    selection = _selection(*held)
     primals, tangents = primals[:3], tangents[:3]  # edges are a function of the vertices
 
     def outputs(a, b, v):
         f = _pair_formula(a, b, v, selection)
+        separated = jax.lax.stop_gradient(f["separation"]) > 0
+        reliable = _reliable(*held, separated, jax.lax.stop_gradient(f["distance"]))
         inv_distance = safe_inverse(jnp.where(reliable, f["distance"], 1.0))
         normal = jnp.where(reliable, (f["h"] - f["k"]) * inv_distance, f["escape"])
         h = jnp.where(separated, f["h"], f["common"])
         return jnp.where(separated, f["distance"], f["separation"]), h[0], h[1], normal[0], normal[1]
 
-    return _exact_jvp(primals, tangents, values, outputs)
+    return _exact_jvp(primals, tangents, outputs)
 
 
 def _turning_values(p0, p1, contact):
@@ -720,7 +714,7 @@ def _turning_values(p0, p1, contact):
     sine_num = jnp.where(positive, moment, sx * ey - sy * ex)
     sine_den = jnp.where(positive, distance, 1.0) * length
     lever = jnp.where(separated, lever, lever_common)
-    return (jnp.where(separated, distance, sep), lever, sine_num, sine_den), separated, positive
+    return jnp.where(separated, distance, sep), lever, sine_num, sine_den
 
 
 @jax.custom_jvp
@@ -738,22 +732,22 @@ def turning_terms(p0: Array, p1: Array, vertices: Array, edges=None) -> tuple[Ar
     ``edges``: optionally the polygon's :func:`edge_rows` (six (V,) arrays), made by the caller
     for all its polygons at once. It only saves work: derivatives come from ``vertices``.
     """
-    return _turning_values(p0, p1, _contact(p0, p1, vertices, levers=True, edges=edges))[0]
+    return _turning_values(p0, p1, _contact(p0, p1, vertices, levers=True, edges=edges))
 
 
 @turning_terms.defjvp
 def _turning_terms_jvp(primals, tangents):
-    held = _held(primals)
-    values, separated, positive = _turning_values(held[0], held[1], _contact(*held[:3], levers=True, edges=held[3]))
-    selection = _selection(*held[:3])
+    selection = _selection(*_held(primals[:3]))
     primals, tangents = primals[:3], tangents[:3]  # edges are a function of the vertices
 
     def outputs(a, b, v):
         f = _pair_formula(a, b, v, selection)
+        separated = jax.lax.stop_gradient(f["separation"]) > 0
+        positive = separated & (jax.lax.stop_gradient(f["distance"]) > 0)
         s, escape = f["s"], f["escape"]
         sine_num = jnp.where(positive, f["moment"], s[0] * escape[1] - s[1] * escape[0])
         sine_den = jnp.where(positive, f["distance"], 1.0) * f["length"]
         lever = jnp.where(separated, f["lever"], f["lever_common"])
         return jnp.where(separated, f["distance"], f["separation"]), lever, sine_num, sine_den
 
-    return _exact_jvp(primals, tangents, values, outputs)
+    return _exact_jvp(primals, tangents, outputs)

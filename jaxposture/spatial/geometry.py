@@ -432,8 +432,10 @@ def _signed_distance(p0, p1, polyhedron):
 
 
 @_signed_distance.defjvp
-def _signed_distance_jvp(primals, tangents):  # differentiating the unrolled kernel compiles for minutes
-    return _signed_distance(*primals), jax.jvp(_signed_distance_arrays, primals, tangents)[1]
+def _signed_distance_jvp(primals, tangents):
+    # The array form's values too (equal to rounding): differentiating the unrolled kernel
+    # compiles for minutes, and XLA copies it into each consumer of its values in a derivative.
+    return jax.jvp(_signed_distance_arrays, primals, tangents)
 
 
 def _signed_distance_arrays(p0, p1, polyhedron):

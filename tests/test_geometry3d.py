@@ -326,6 +326,21 @@ def test_signed_distance_and_fast_paths(cases):
     assert np.all(outside_by(out["eh"][~positive], [polyhedra[i] for i in np.flatnonzero(~positive)]) <= ATOL64)
 
 
+def test_signed_distance_under_differentiation_has_its_values(cases):
+    """Differentiated, signed_distance's values come from its array form (the custom JVP): equal
+    to the unrolled kernel's to rounding, so a rollout under jvp or grad follows the plain one."""
+    p0, p1, polyhedra, shapes, out = cases
+    rows = np.arange(CHUNK)
+    batch = g.pad_polyhedra([polyhedra[i] for i in rows], **PAD)
+
+    def primal(a, b, poly):
+        return jax.jvp(lambda x, y: g.signed_distance(x, y, poly), (a, b), (jnp.ones(3), jnp.ones(3)))
+
+    values, slopes = jax.jit(jax.vmap(primal))(jnp.asarray(p0[rows]), jnp.asarray(p1[rows]), batch)
+    np.testing.assert_allclose(values, out["sdd"][rows], atol=1e-12, rtol=0)
+    assert np.all(np.isfinite(slopes))
+
+
 def test_penetration_depth_matches_brute_force(cases):
     p0, p1, polyhedra, shapes, out = cases
     deep = np.flatnonzero(out["sd"] < -1e-3)[:200]

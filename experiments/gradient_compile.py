@@ -6,11 +6,13 @@ Compiles, without running, on the Fig. 5 scene cut to 50 steps (float64): the tu
 gradient (`tune.loss_and_grad`, forward mode, and the same by reverse mode, jax.value_and_grad of
 `tune.loss`, for the ratio), the forward rollout of each method, and the gradient of a
 rollout's minimum clearance; prints process CPU seconds (trace, lowering and XLA's compile, each
-and in all) and wall seconds for each, and the CPU time of one tuning loss + gradient on 8 suite
-scenes, both ways. To compare two versions of the code, run this at each (`git checkout <commit>`)
-on an otherwise idle machine.
+and in all), wall seconds and the arithmetic operations before and after XLA's optimisation for
+each, and the CPU time of one tuning loss + gradient on 8 suite scenes, both ways. To compare two
+versions of the code, run this at each (`git checkout <commit>`) on an otherwise idle machine; the
+operation counts do not move from run to run as the times do.
 """
 
+import re
 import time
 
 import jax
@@ -28,17 +30,29 @@ params = config.build_params(scenario, jnp.float64)
 one = jax.tree.map(lambda x: x[0], scene)
 
 
+# What XLA compiles, counted as arithmetic and logic instructions (data movement left out):
+# before optimisation and after, where XLA has copied cheap producers into their consumers.
+MOVES = {"bitcast", "parameter", "constant", "broadcast", "slice", "get-tuple-element", "reshape", "tuple"}
+MOVES |= {"call", "copy", "transpose", "iota", "fusion", "concatenate", "pad"}
+
+
+def operations(hlo_text):
+    return sum(1 for op in re.findall(r"= \S+ (\w[\w-]*)\(", hlo_text) if op not in MOVES)
+
+
 def timed(name, fn, *args):
     cpu, wall = time.process_time(), time.perf_counter()
     traced = fn.trace(*args)
     traced_at = time.process_time()
     lowered = traced.lower()
     lowered_at = time.process_time()
-    lowered.compile()
+    compiled = lowered.compile()
     end = time.process_time()
+    ops = f"{operations(lowered.as_text(dialect='hlo'))} -> {operations(compiled.as_text())}"
     print(
         f"{name:36s} {end - cpu:7.2f} s CPU {time.perf_counter() - wall:7.2f} s wall"
-        f"  (trace {traced_at - cpu:5.2f}, lower {lowered_at - traced_at:5.2f}, XLA {end - lowered_at:5.2f})",
+        f"  (trace {traced_at - cpu:5.2f}, lower {lowered_at - traced_at:5.2f}, XLA {end - lowered_at:5.2f})"
+        f"  operations {ops}",
         flush=True,
     )
 
@@ -54,6 +68,13 @@ for method in ("posture", "potential-field", "maciejewski-klein", "velocity-damp
     timed(f"rollout, {method}", jax.jit(lambda s, p, m=method: rollout(s, p, method=m)), one, own)
 clearance = jax.grad(lambda p, s: rollout(s, p, method="pseudoinverse")[0].min_clearance)
 timed("gradient of the min clearance", jax.jit(clearance), params, one)
+
+# The same tuning gradient in 3-D: spatial_static (9 links, 4 boxes), 50 steps.
+spatial = config.load(ROOT / "configs" / "spatial_static.toml")
+scene3d = tune.truncate(batch.stack([config.build_scene(spatial, jnp.float64)]), 50)
+params3d = config.build_params(spatial, jnp.float64)
+args3d = (tune.to_raw(params3d), scene3d, params3d, params3d.safe_distance)
+timed("3-D tuning loss and gradient", tune.loss_and_grad, *args3d)
 
 # The geometry alone: every link of an 11-link arm against 8 polygons of 6 vertices.
 from jaxposture.planar import geometry

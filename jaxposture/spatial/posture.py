@@ -184,8 +184,9 @@ def _pair(distance, pivot, orientation, axis, obstacle, active, radius, safe_dis
 def _fast_pair(pivot, orientation, axis, obstacle, rows, active, radius, safe_distance, rotation_step, exponent):
     """:func:`_pair` with escape_terms, by the unrolled kernel (:func:`jaxposture.spatial.contact.turning_terms`).
 
-    Its derivatives are those of :func:`_pair` (the custom JVP): differentiating the unrolled
-    kernel itself would compile for minutes.
+    Differentiated, it is :func:`_pair` (the custom JVP), values and derivatives: differentiating
+    the unrolled kernel itself would compile for minutes, and a derivative program has many
+    consumers of its values, into each of which XLA would copy the kernel.
     """
     terms = contact.turning_terms(pivot - orientation, pivot, rows, axis)
     dist, lever, m1, m2, den = (x.astype(orientation.dtype) for x in terms)
@@ -205,8 +206,13 @@ def _fast_pair(pivot, orientation, axis, obstacle, rows, active, radius, safe_di
 @_fast_pair.defjvp
 def _fast_pair_jvp(primals, tangents):  # the rows are a function of the obstacle: skipped
     drop = lambda x: x[:4] + x[5:]  # noqa: E731
-    _, out_tangents = jax.jvp(lambda *args: _pair(escape_terms, *args), drop(primals), drop(tangents))
-    return _fast_pair(*primals), out_tangents
+
+    def pair(*args):  # _pair, its angles stacked as _fast_pair stacks them: else JAX 0.10.2 fails
+        # to lower vmap of forward mode (the angles' batch axis lands elsewhere in compromise)
+        angles, d = _pair(escape_terms, *args)
+        return jnp.stack([angles[0], angles[1]]), d
+
+    return jax.jvp(pair, drop(primals), drop(tangents))
 
 
 def compromise(angles: jax.Array) -> jax.Array:

@@ -662,3 +662,30 @@ def test_the_posture_kernel_gives_escape_terms_values(cases):
     expected = np.linalg.norm(p1 - out["eh"], axis=1) / np.linalg.norm(s, axis=1)
     np.testing.assert_allclose(lever[unique], expected[unique], atol=1e-9, rtol=0)
     assert unique.sum() > 300 and (out["sd"] < 0).sum() > 100
+
+
+def test_the_posture_kernel_under_differentiation_has_its_values(cases):
+    """Differentiated, the posture kernel's escape angles (spatial.posture._fast_pair) are its
+    array form's, values too: the same distance and angles as the plain kernel's but for
+    rounding (the angles where the closest point is unique)."""
+    from jaxposture.spatial import contact, posture
+
+    p0, p1, polyhedra, shapes, out = cases
+    n = 1024
+    tilt = np.random.default_rng(6).normal(size=(n, 3))
+    tilt /= np.linalg.norm(tilt, axis=1, keepdims=True)
+    batch = as_dtype(g.pad_polyhedra(polyhedra[:n], **PAD), np.float64)
+    rows = jax.vmap(contact.rows)(batch)
+
+    def angles(a, b, axis, obstacle, row):
+        return posture._fast_pair(b, b - a, axis, obstacle, row, True, 0.0, 100.0, 0.1, None)
+
+    def differentiated(a, b, axis, obstacle, row):
+        return jax.jvp(lambda x: angles(x, b, axis, obstacle, row), (a,), (jnp.ones(3),))[0]
+
+    inputs = (jnp.asarray(p0[:n]), jnp.asarray(p1[:n]), jnp.asarray(tilt), batch, rows)
+    (plain, d), (primal, d_primal) = (jax.jit(jax.vmap(f))(*inputs) for f in (angles, differentiated))
+    np.testing.assert_allclose(d_primal, d, atol=1e-12, rtol=0)
+    unique = (out["sd"][:n] > 0) & (kinds(n) != 5) & (np.linalg.norm(p1[:n] - p0[:n], axis=1) > 0)
+    np.testing.assert_allclose(np.asarray(primal)[unique], np.asarray(plain)[unique], atol=1e-9, rtol=0)
+    assert unique.sum() > 300

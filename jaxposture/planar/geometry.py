@@ -302,9 +302,10 @@ def _exact_jvp(primals, tangents, outputs):
     """(values, tangents) for a custom JVP: those of ``outputs(p0, p1, vertices)``, the closed
     forms of :func:`_pair_formula` with the choices held, so derivatives of every order are the
     closed forms' (a gradient of a gradient, the potential-field baseline's under tuning, never
-    differentiates the unrolled loop). The values too: equal to the fast code's to rounding, and
-    the unrolled loop stays out of every derivative program (XLA copies its chain into each of
-    the many consumers a derivative has: 3-4× the operations to compile)."""
+    differentiates the unrolled loop). The values too: the distances equal the fast code's to
+    rounding (at an exact tie of two candidates the witnesses may be the other one's), and the
+    unrolled loop stays out of every derivative program: XLA copied its chain into each of the
+    many consumers a derivative has (the tuning gradient had 2.2× the optimised operations)."""
     return jax.jvp(outputs, primals, tangents)
 
 
@@ -641,7 +642,8 @@ def signed_distance(p0: Array, p1: Array, vertices: Array) -> Array:
     its cost (no witness points): what clearance checks need.
 
     Its derivative is a custom JVP (:func:`_pair_formula`: the winning candidate's closed form),
-    equal to autodiff's of this code and much cheaper to compile; so are escape_terms'.
+    equal to autodiff's of this code and much cheaper to compile; differentiated, the values are
+    the closed form's too (equal to rounding). So are escape_terms' and turning_terms'.
     """
     best, _, _, sep, _, _ = _contact(p0, p1, vertices)
     return jnp.where(sep > 0, safe_sqrt(best), sep)

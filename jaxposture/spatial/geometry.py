@@ -420,7 +420,8 @@ def signed_segment_polyhedron_distance(
 def signed_distance(p0: Array, p1: Array, polyhedron: Polyhedron) -> Array:
     """() the signed distance of :func:`signed_segment_polyhedron_distance` alone (no second
     pass, no witnesses): what clearance checks need, by the unrolled kernel
-    (:func:`jaxposture.spatial.contact.contact`), with the derivatives of the array form."""
+    (:func:`jaxposture.spatial.contact.contact`); differentiated, the array form's values and
+    derivatives (equal to rounding)."""
     _check(p0, p1, polyhedron)
     return _signed_distance(p0, p1, polyhedron)
 

@@ -56,7 +56,7 @@ def test_gradient_and_hessian_match_finite_differences(name):
 
 
 OUTPUTS = {
-    "signed_distance": lambda x: geometry.signed_distance(x[:2], x[2:], SQUARE),
+    "signed_distance": FUNCTIONS["signed_distance"],
     "escape_terms": lambda x: geometry.escape_terms(x[:2], x[2:], SQUARE),
     "turning_terms": lambda x: geometry.turning_terms(x[:2], x[2:], SQUARE),
     "signed_segment_polygon_distance": lambda x: geometry.signed_segment_polygon_distance(x[:2], x[2:], SQUARE),

@@ -14,6 +14,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
+from ..core.pairs import every_pair
 from ..core.pytree import pytree_dataclass
 from .geometry import Polyhedron, pad_polyhedra, prepare_polyhedron, signed_distance, translate_polyhedron
 from .kinematics import SpatialArm, joint_positions
@@ -97,9 +98,6 @@ def clearance(
     segment–polyhedron distance, :func:`jaxposture.spatial.geometry.signed_distance`); active (P,) bool.
     """
     H = joint_positions(arm, theta)
-    if distance is None:
-        pair = jax.vmap(signed_distance, in_axes=(None, None, 0))  # one link, every obstacle
-    else:
-        pair = jax.vmap(lambda p0, p1, o: distance(p0, p1, o)[0], in_axes=(None, None, 0))
-    d = jax.vmap(lambda p0, p1: pair(p0, p1, polyhedra))(H[:-1], H[1:])  # (n, P)
+    pair = signed_distance if distance is None else (lambda p0, p1, o: distance(p0, p1, o)[0])
+    d = every_pair(pair, H[:-1], H[1:], polyhedra)  # (n, P)
     return jnp.min(jnp.where(active[None, :], d, jnp.inf)) - arm.radius

@@ -6,7 +6,7 @@ import numpy as np
 
 from jaxposture.core.pairs import every_pair
 from jaxposture.spatial import obstacles as spatial_obstacles
-from jaxposture.spatial.geometry import pad_polyhedra, prepare_polyhedron, signed_distance
+from jaxposture.spatial.geometry import pad_polyhedra, prepare_polyhedron, signed_distance, translate_polyhedron
 from jaxposture.spatial.kinematics import SpatialArm, joint_positions
 
 
@@ -43,3 +43,30 @@ def test_the_3d_clearance_is_the_smallest_pair_distance_of_a_loop():
             if active[j]
         ]
         np.testing.assert_allclose(got, min(loop) - 0.05, atol=1e-12)
+
+
+def test_the_3d_clearance_has_the_loops_derivatives_in_the_angles_and_the_obstacles_place():
+    # The clearance makes the polyhedra's rows once and its derivative rule takes the polyhedra's
+    # tangents (the rows' are left out): both must give what the per-pair signed_distance gives.
+    corners = np.array(list(np.ndindex(2, 2, 2)), float) * 2 - 1
+    boxes = [prepare_polyhedron(np.asarray(c) + 0.4 * corners) for c in ((1.6, 0.6, 1.0), (0.2, 1.5, 0.4))]
+    polyhedra = pad_polyhedra(boxes)
+    arm = SpatialArm(lengths=jnp.asarray([1.0, 0.9, 0.8]), base=jnp.zeros(3), radius=jnp.asarray(0.05))
+    theta = jnp.asarray([[0.3, 0.2], [0.4, -0.3], [-0.5, 0.6]])
+    active = jnp.array([True, True])
+
+    def ours(theta, offset):
+        return spatial_obstacles.clearance(arm, theta, translate_polyhedron(polyhedra, offset), active)
+
+    def loop(theta, offset):
+        moved = translate_polyhedron(polyhedra, offset)
+        H = joint_positions(arm, theta)
+        each = [jax.tree.map(lambda x, j=j: x[j], moved) for j in range(2)]
+        pairs = [signed_distance(H[i], H[i + 1], o) for i in range(3) for o in each]
+        return jnp.min(jnp.stack(pairs)) - 0.05
+
+    offset = jnp.asarray([[0.1, -0.2, 0.05], [0.0, 0.1, -0.1]])
+    got, want = jax.grad(ours, argnums=(0, 1))(theta, offset), jax.grad(loop, argnums=(0, 1))(theta, offset)
+    assert float(jnp.max(jnp.abs(want[1]))) > 0.1  # the closest pair moves with its obstacle
+    for g, w in zip(got, want):
+        np.testing.assert_allclose(g, w, atol=1e-12)

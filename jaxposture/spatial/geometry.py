@@ -439,6 +439,25 @@ def _signed_distance_jvp(primals, tangents):
     return jax.jvp(_signed_distance_arrays, primals, tangents)
 
 
+def signed_distance_given_rows(p0: Array, p1: Array, polyhedron: Polyhedron, rows) -> Array:
+    """:func:`signed_distance`, with the polyhedron's :func:`jaxposture.spatial.contact.rows` made
+    by the caller (once for all the links, not once per pair); differentiated, as
+    :func:`signed_distance` (the rows' tangents are the polyhedron's, taken through it)."""
+    _check(p0, p1, polyhedron)
+    return _signed_distance_given_rows(p0, p1, polyhedron, rows)
+
+
+@jax.custom_jvp
+def _signed_distance_given_rows(p0, p1, polyhedron, rows):
+    c = contact(_xyz(p0), _xyz(p1), rows)
+    return jnp.where(c.separation > 0, safe_sqrt(c.squared), c.separation)
+
+
+@_signed_distance_given_rows.defjvp
+def _signed_distance_given_rows_jvp(primals, tangents):
+    return jax.jvp(_signed_distance_arrays, primals[:3], tangents[:3])
+
+
 def _signed_distance_arrays(p0, p1, polyhedron):
     p0, p1 = _xyz(p0), _xyz(p1)
     h, k = _closest_pair(p0, p1, polyhedron)

@@ -16,7 +16,8 @@ import numpy as np
 
 from ..core.pairs import every_pair
 from ..core.pytree import pytree_dataclass
-from .geometry import Polyhedron, pad_polyhedra, prepare_polyhedron, signed_distance, translate_polyhedron
+from . import contact
+from .geometry import Polyhedron, pad_polyhedra, prepare_polyhedron, signed_distance_given_rows, translate_polyhedron
 from .kinematics import SpatialArm, joint_positions
 
 
@@ -98,6 +99,9 @@ def clearance(
     segment–polyhedron distance, :func:`jaxposture.spatial.geometry.signed_distance`); active (P,) bool.
     """
     H = joint_positions(arm, theta)
-    pair = signed_distance if distance is None else (lambda p0, p1, o: distance(p0, p1, o)[0])
-    d = every_pair(pair, H[:-1], H[1:], polyhedra)  # (n, P)
+    if distance is None:  # the polyhedra's rows made once, not once per link
+        pair = lambda p0, p1, o: signed_distance_given_rows(p0, p1, *o)  # noqa: E731
+        d = every_pair(pair, H[:-1], H[1:], (polyhedra, jax.vmap(contact.rows)(polyhedra)))  # (n, P)
+    else:
+        d = every_pair(lambda p0, p1, o: distance(p0, p1, o)[0], H[:-1], H[1:], polyhedra)
     return jnp.min(jnp.where(active[None, :], d, jnp.inf)) - arm.radius

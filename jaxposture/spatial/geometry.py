@@ -493,6 +493,7 @@ __all__ = [
     "prepare_polyhedron",
     "segment_polyhedron_distance",
     "signed_distance",
+    "signed_distance_given_rows",
     "signed_segment_polyhedron_distance",
     "translate_polyhedron",
 ]

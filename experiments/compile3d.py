@@ -1,4 +1,4 @@
-"""Where the 3-D path's compile goes: trace, lowering and XLA, per program (docs/performance.md#compile-time).
+"""Where the 3-D compile goes: trace, lowering and XLA (docs/performance.md#the-3-d-compile-by-stage).
 
     python experiments/compile3d.py
 

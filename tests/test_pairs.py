@@ -31,18 +31,17 @@ def test_the_3d_clearance_is_the_smallest_pair_distance_of_a_loop():
     boxes = [prepare_polyhedron(np.asarray(c) + h * corners) for c, h in (((2.0, 0.5, 1.0), 0.4), ((0, 2.0, 0), 0.3))]
     wedge = prepare_polyhedron(np.array([[1, -1, 0], [2, -1, 0], [1, -2, 0], [1, -1, 1.0]]))  # fewer features: padded
     polyhedra = pad_polyhedra([*boxes, wedge])
-    arm = SpatialArm(lengths=jnp.asarray([1.0, 0.9, 0.8]), base=jnp.zeros(3), radius=jnp.asarray(0.05))
-    theta = jnp.asarray([[0.3, 0.2], [0.4, -0.3], [-0.5, 0.6]])
+    arm = SpatialArm(lengths=jnp.asarray([1.0, 0.9, 0.8, 0.7]), base=jnp.zeros(3), radius=jnp.asarray(0.05))
+    theta = jnp.asarray([[0.3, 0.2], [0.4, -0.3], [-0.5, 0.6], [0.2, 0.1]])  # 4 links, 3 polyhedra
     H = joint_positions(arm, theta)
-    for active in (jnp.array([True, True, True]), jnp.array([False, True, True])):
-        got = spatial_obstacles.clearance(arm, theta, polyhedra, active)
-        loop = [
-            float(signed_distance(H[i], H[i + 1], jax.tree.map(lambda x, j=j: x[j], polyhedra)))
-            for i in range(3)
-            for j in range(3)
-            if active[j]
-        ]
-        np.testing.assert_allclose(got, min(loop) - 0.05, atol=1e-12)
+    each = [jax.tree.map(lambda x, j=j: x[j], polyhedra) for j in range(3)]
+    pairs = np.array([[float(signed_distance(H[i], H[i + 1], o)) for o in each] for i in range(4)])
+    closest = int(np.argmin(pairs.min(axis=0)))
+    got = []
+    for active in (np.ones(3, bool), np.arange(3) != closest):
+        got.append(float(spatial_obstacles.clearance(arm, theta, polyhedra, jnp.asarray(active))))
+        np.testing.assert_allclose(got[-1], pairs[:, active].min() - 0.05, atol=1e-12)
+    assert got[1] > got[0] + 1e-3  # the mask took the closest obstacle away
 
 
 def test_the_3d_clearance_has_the_loops_derivatives_in_the_angles_and_the_obstacles_place():

@@ -441,8 +441,9 @@ def _signed_distance_jvp(primals, tangents):
 
 def signed_distance_given_rows(p0: Array, p1: Array, polyhedron: Polyhedron, rows) -> Array:
     """:func:`signed_distance`, with the polyhedron's :func:`jaxposture.spatial.contact.rows` made
-    by the caller (once for all the links, not once per pair); differentiated, as
-    :func:`signed_distance` (the rows' tangents are the polyhedron's, taken through it)."""
+    by the caller (once for all the links, not once per pair). ``rows`` must be
+    ``contact.rows(polyhedron)``: the value comes from the rows, and differentiated, the value and
+    derivative from the polyhedron (the rows' own tangents are not used)."""
     _check(p0, p1, polyhedron)
     return _signed_distance_given_rows(p0, p1, polyhedron, rows)
 
@@ -493,7 +494,6 @@ __all__ = [
     "prepare_polyhedron",
     "segment_polyhedron_distance",
     "signed_distance",
-    "signed_distance_given_rows",
     "signed_segment_polyhedron_distance",
     "translate_polyhedron",
 ]

@@ -2,45 +2,19 @@
 
     python experiments/compile3d.py
 
-Prints process CPU seconds of each stage, float32, with a CPU device per core as the command
+Prints process CPU seconds of each stage (and wall seconds in all), float32, with a CPU device per core as the command
 line has, and XLA's operation counts before -> after its optimisation, for the batched rollout
 that `bench` runs on spatial_static and the program `compare` runs on a 3-D family (crossing3d,
 2 scenes, 6 links, 40 steps: its polyhedra padded to 10 vertices, 24 edges and 16 faces).
 """
 
-import re
-import time
-
-from _common import ROOT
+from _common import ROOT, timed
 
 from jaxposture import batch, config, scenarios
 from jaxposture.batch import compiled_rollout
 from jaxposture.scenarios import families
 
 batch.cpu_device_per_core()
-MOVES = {"bitcast", "parameter", "constant", "broadcast", "slice", "get-tuple-element", "reshape", "tuple"}
-MOVES |= {"call", "copy", "transpose", "iota", "fusion", "concatenate", "pad"}
-
-
-def operations(hlo_text):
-    return sum(1 for op in re.findall(r"= \S+ (\w[\w-]*)\(", hlo_text) if op not in MOVES)
-
-
-def timed(name, fn, *args):
-    start = time.process_time()
-    traced = fn.trace(*args)
-    traced_at = time.process_time()
-    lowered = traced.lower()
-    lowered_at = time.process_time()
-    compiled = lowered.compile()
-    end = time.process_time()
-    ops = f"{operations(lowered.as_text(dialect='hlo'))} -> {operations(compiled.as_text())}"
-    print(
-        f"{name:34s} {end - start:6.2f} s CPU (trace {traced_at - start:5.2f}, lower {lowered_at - traced_at:5.2f},"
-        f" XLA {end - lowered_at:5.2f})  operations {ops}",
-        flush=True,
-    )
-
 
 scenario = config.load(ROOT / "configs" / "spatial_static.toml")
 scene, params = batch.stack([config.build_scene(scenario)] * 2), config.build_params(scenario)

@@ -12,12 +12,11 @@ versions of the code, run this at each (`git checkout <commit>`) on an otherwise
 operation counts do not move from run to run as the times do.
 """
 
-import re
 import time
 
 import jax
 import jax.numpy as jnp
-from _common import ROOT
+from _common import ROOT, timed
 
 from jaxposture import batch, config, methods, tune
 from jaxposture.core import compiling
@@ -28,33 +27,6 @@ scenario = config.load(ROOT / "configs" / "fig5_static.toml")
 scene = tune.truncate(batch.stack([config.build_scene(scenario, jnp.float64)]), 50)
 params = config.build_params(scenario, jnp.float64)
 one = jax.tree.map(lambda x: x[0], scene)
-
-
-# What XLA compiles, counted as arithmetic and logic instructions (data movement left out):
-# before optimisation and after, where XLA has copied cheap producers into their consumers.
-MOVES = {"bitcast", "parameter", "constant", "broadcast", "slice", "get-tuple-element", "reshape", "tuple"}
-MOVES |= {"call", "copy", "transpose", "iota", "fusion", "concatenate", "pad"}
-
-
-def operations(hlo_text):
-    return sum(1 for op in re.findall(r"= \S+ (\w[\w-]*)\(", hlo_text) if op not in MOVES)
-
-
-def timed(name, fn, *args):
-    cpu, wall = time.process_time(), time.perf_counter()
-    traced = fn.trace(*args)
-    traced_at = time.process_time()
-    lowered = traced.lower()
-    lowered_at = time.process_time()
-    compiled = lowered.compile()
-    end = time.process_time()
-    ops = f"{operations(lowered.as_text(dialect='hlo'))} -> {operations(compiled.as_text())}"
-    print(
-        f"{name:36s} {end - cpu:7.2f} s CPU {time.perf_counter() - wall:7.2f} s wall"
-        f"  (trace {traced_at - cpu:5.2f}, lower {lowered_at - traced_at:5.2f}, XLA {end - lowered_at:5.2f})"
-        f"  operations {ops}",
-        flush=True,
-    )
 
 
 jax.jit(lambda x: x + 1)(1.0)  # JAX's backend started before the first timing

@@ -1,12 +1,22 @@
-"""core.pairs.every_pair, and the 3-D clearance built on it, against plain Python loops over the pairs."""
+"""core.pairs (every_pair, reduce_pairs), and the 3-D clearance and escapes built on them, against plain
+Python loops over the pairs and the batch."""
 
 import jax
 import jax.numpy as jnp
 import numpy as np
 
-from jaxposture.core.pairs import every_pair
+from jaxposture.core.pairs import every_pair, reduce_pairs
+from jaxposture.core.params import controller_params
+from jaxposture.core.pytree import replace
 from jaxposture.spatial import obstacles as spatial_obstacles
-from jaxposture.spatial.geometry import pad_polyhedra, prepare_polyhedron, signed_distance, translate_polyhedron
+from jaxposture.spatial import posture as spatial_posture
+from jaxposture.spatial.geometry import (
+    escape_terms,
+    pad_polyhedra,
+    prepare_polyhedron,
+    signed_distance,
+    translate_polyhedron,
+)
 from jaxposture.spatial.kinematics import SpatialArm, joint_positions
 
 
@@ -69,3 +79,110 @@ def test_the_3d_clearance_has_the_loops_derivatives_in_the_angles_and_the_obstac
     assert float(jnp.max(jnp.abs(want[1]))) > 0.1  # the closest pair moves with its obstacle
     for g, w in zip(got, want):
         np.testing.assert_allclose(g, w, atol=1e-12)
+
+
+def _term(shared, pair):  # two outputs, depending on every leaf of both arguments
+    (a, b), (c, w) = shared, pair
+    return jnp.sum((a - c) ** 2) * w + b * jnp.sin(c[0]), w * c[1]
+
+
+def _reduce(values):
+    x, y = values
+    return jnp.min(x), jnp.max(x) + jnp.sum(y)
+
+
+def _loop(shared, pairs):  # the plain definition, one pair at a time
+    outs = [_term(shared, jax.tree.map(lambda x, j=j: x[j], pairs)) for j in range(pairs[1].shape[0])]
+    return _reduce(tuple(jnp.stack(v) for v in zip(*outs)))
+
+
+def _cases(rng, B=7, N=5):
+    a, b = jnp.asarray(rng.normal(size=(B, 3))), jnp.asarray(rng.normal(size=B))
+    c, w = jnp.asarray(rng.normal(size=(B, N, 3))), jnp.asarray(rng.uniform(1, 2, size=(B, N)))
+    return (a, b), (c, w)
+
+
+def test_reduce_pairs_under_vmap_is_a_loop_over_the_batch_whichever_arguments_are_batched():
+    (a, b), (c, w) = _cases(np.random.default_rng(1))
+    f = lambda shared, pairs: reduce_pairs(_term, _reduce, shared, pairs)  # noqa: E731
+    for shared_axes, pairs_axes in (((0, 0), None), (None, (0, 0)), ((0, 0), (0, 0)), ((0, None), (None, 0))):
+        take = lambda tree, axes, i: jax.tree.map(lambda x, ax: x if ax is None else x[i], tree, axes)  # noqa: E731
+        shared_in = jax.tree.map(lambda x, ax: x if ax is not None else x[0], (a, b), shared_axes or (None, None))
+        pairs_in = jax.tree.map(lambda x, ax: x if ax is not None else x[0], (c, w), pairs_axes or (None, None))
+        got = jax.jit(jax.vmap(f, in_axes=(shared_axes, pairs_axes)))(shared_in, pairs_in)
+        for i in range(7):
+            want = _loop(take(shared_in, shared_axes or (None, None), i), take(pairs_in, pairs_axes or (None, None), i))
+            for g, v in zip(got, want):
+                np.testing.assert_allclose(g[i], v, rtol=1e-12)
+    # Two levels of vmap: the inner one takes the rule, the outer batches the rule's program.
+    nested = jax.vmap(jax.vmap(f, in_axes=((0, 0), None)), in_axes=(None, (0, 0)))((a, b), (c[:3], w[:3]))
+    for k in range(3):
+        for i in range(7):
+            want = _loop((a[i], b[i]), (c[k], w[k]))
+            for g, v in zip(nested, want):
+                np.testing.assert_allclose(g[k, i], v, rtol=1e-12)
+
+
+def test_reduce_pairs_under_vmap_lays_the_pairs_major_and_the_batch_minor():
+    (a, b), (c, w) = _cases(np.random.default_rng(2), B=7, N=5)
+    jaxpr = jax.make_jaxpr(jax.vmap(lambda s, p: reduce_pairs(_term, _reduce, s, p)))((a, b), (c, w))
+    shapes = {tuple(v.aval.shape) for eqn in jaxpr.jaxpr.eqns for e in _inner(eqn) for v in e.outvars}
+    assert (5, 7) in shapes and (7, 5) not in shapes  # term's values lie (pairs, batch)
+
+
+def _inner(eqn):  # the equations of eqn and of the jaxprs inside it
+    yield eqn
+    for param in eqn.params.values():
+        for sub in param if isinstance(param, (tuple, list)) else (param,):
+            sub = getattr(sub, "jaxpr", sub)
+            if hasattr(sub, "eqns"):
+                for e in sub.eqns:
+                    yield from _inner(e)
+
+
+def test_reduce_pairs_derivatives_are_the_loops_forward_and_reverse_under_vmap():
+    (a, b), (c, w) = _cases(np.random.default_rng(3))
+
+    def total(fn, a, c):
+        out = jax.vmap(fn)((a, b), (c, w))
+        return jnp.sum(out[0] * out[1])
+
+    ours = lambda s, p: reduce_pairs(_term, _reduce, s, p)  # noqa: E731
+    for mode in (jax.grad, jax.jacfwd):
+        got = mode(lambda a, c: total(ours, a, c), argnums=(0, 1))(a, c)
+        want = mode(lambda a, c: total(_loop, a, c), argnums=(0, 1))(a, c)
+        for g, v in zip(got, want):
+            np.testing.assert_allclose(g, v, rtol=1e-10, atol=1e-12)
+    per_arm = jax.vmap(jax.grad(lambda s, p: jnp.sum(jnp.stack(ours(s, p)))))((a, b), (c, w))
+    want = jax.vmap(jax.grad(lambda s, p: jnp.sum(jnp.stack(_loop(s, p)))))((a, b), (c, w))
+    for g, v in zip(jax.tree.leaves(per_arm), jax.tree.leaves(want)):
+        np.testing.assert_allclose(g, v, rtol=1e-10, atol=1e-12)
+
+
+def test_the_3d_backward_pass_by_the_fast_kernel_is_the_array_forms_under_vmap():
+    # desired_orientations runs its escapes through reduce_pairs and the unrolled kernel; a
+    # distance that is escape_terms but not the same object takes the array form, per obstacle.
+    corners = np.array(list(np.ndindex(2, 2, 2)), float) * 2 - 1
+    boxes = [prepare_polyhedron(np.asarray(c) + 0.4 * corners) for c in ((1.8, 0.5, 1.6), (0.6, 1.7, 1.2))]
+    wedge = prepare_polyhedron(np.array([[1.5, -1, 0.5], [2.5, -1, 0.5], [1.5, -2, 0.5], [1.5, -1, 1.5]]))
+    polyhedra, active = pad_polyhedra([*boxes, wedge, wedge]), jnp.array([True, True, True, False])
+    arm = SpatialArm(lengths=jnp.asarray([1.0, 0.9, 0.8, 0.7, 0.6]), base=jnp.zeros(3), radius=jnp.asarray(0.05))
+    rng = np.random.default_rng(4)
+    theta = jnp.asarray(rng.normal(scale=0.6, size=(6, 5, 2)))
+    safe = jnp.asarray(rng.uniform(0.5, 1.5, size=6))  # a sweep over d_s: batched with the arms
+    motion = jnp.asarray([0.02, -0.01, 0.03])
+
+    def orientations(theta, d_s, distance):
+        params = replace(controller_params(jnp.float64, rotation_step=0.2), safe_distance=d_s)
+        return spatial_posture.desired_orientations(arm, theta, polyhedra, active, motion, params, distance)
+
+    fast = jax.jit(jax.vmap(lambda t, s: orientations(t, s, None)))(theta, safe)
+    array = jax.vmap(lambda t, s: orientations(t, s, lambda p0, p1, o: escape_terms(p0, p1, o)))(theta, safe)
+    moved = np.asarray(jax.vmap(lambda t: orientations(t, jnp.asarray(1e-9), None)[0])(theta))
+    assert np.max(np.abs(np.asarray(fast[0]) - moved)) > 1e-2  # the obstacles act on these arms
+    for i in range(6):
+        one = orientations(theta[i], safe[i], None)  # unbatched: the plain form
+        np.testing.assert_allclose(fast[0][i], one[0], atol=1e-12)
+        np.testing.assert_allclose(fast[1][i], one[1], atol=1e-12)
+    np.testing.assert_allclose(fast[0], array[0], atol=1e-9)
+    np.testing.assert_allclose(fast[1], array[1], atol=1e-9)

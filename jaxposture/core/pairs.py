@@ -8,6 +8,7 @@ pair, not per obstacle: pass it in, made once, with the obstacles.
 
 from __future__ import annotations
 
+import functools
 from typing import Any, Callable
 
 import jax
@@ -19,11 +20,58 @@ def every_pair(distance: Callable, starts: jax.Array, ends: jax.Array, obstacles
 
     Args: starts, ends: (n, d) the segments' ends; obstacles: a pytree of (P, ...) leaves.
     """
+    p0, p1, each = flat_pairs(starts, ends, obstacles)
+    return jax.vmap(distance)(p0, p1, each).reshape(starts.shape[0], -1)
+
+
+def flat_pairs(starts: jax.Array, ends: jax.Array, obstacles: Any) -> tuple[jax.Array, jax.Array, Any]:
+    """Every segment with every obstacle as (n P, ...) leaves, pair (i, j) at row i P + j.
+
+    Args: starts, ends: (n, d) the segments' ends; obstacles: a pytree of (P, ...) leaves.
+    """
     n, leaves = starts.shape[0], jax.tree.leaves(obstacles)
     P = leaves[0].shape[0] if leaves and leaves[0].ndim else -1
     if P < 0 or any(x.ndim == 0 or x.shape[0] != P for x in leaves):
         raise ValueError(f"obstacles must be leaves of one leading size P, got {[x.shape for x in leaves]}")
-    each_link = lambda x: jnp.repeat(x, P, axis=0)  # noqa: E731  (i, j) -> row i P + j
+    each_link = lambda x: jnp.repeat(x, P, axis=0)  # noqa: E731
     each_obstacle = lambda x: jnp.tile(x, (n,) + (1,) * (x.ndim - 1))  # noqa: E731
-    d = jax.vmap(distance)(each_link(starts), each_link(ends), jax.tree.map(each_obstacle, obstacles))
-    return d.reshape(n, P)
+    return each_link(starts), each_link(ends), jax.tree.map(each_obstacle, obstacles)
+
+
+def reduce_pairs(term: Callable, reduce: Callable, shared: Any, pairs: Any) -> Any:
+    """``reduce(jax.vmap(term, in_axes=(None, 0))(shared, pairs))``: ``term`` of every pair (the
+    leading axis of ``pairs``' leaves), then ``reduce`` over that axis.
+
+    Under ``jax.vmap`` it runs pairs-major, batch-minor: ``term``'s values lie (pairs, batch), so a
+    pair's obstacle operands are one value for a whole vector of the batch, where batch-major
+    (batch, pairs) would read them strided, lane by lane. ``term`` and ``reduce`` are static.
+    """
+    return _pair_major(term, reduce)(shared, pairs)
+
+
+@functools.lru_cache(maxsize=64)
+def _pair_major(term: Callable, reduce: Callable) -> Callable:
+    def plain(shared, pairs):
+        return reduce(jax.vmap(term, in_axes=(None, 0))(shared, pairs))
+
+    batched = jax.custom_batching.custom_vmap(plain)
+
+    @batched.def_vmap
+    def rule(axis_size, in_batched, shared, pairs):
+        shared_b, pairs_b = in_batched
+        axes = lambda flags: jax.tree.map(lambda b: 0 if b else None, flags)  # noqa: E731
+        pairs = jax.tree.map(lambda x, b: jnp.moveaxis(x, 0, 1) if b else x, pairs, pairs_b)  # (N, B, ...)
+        each = jax.vmap(term, in_axes=(axes(shared_b), axes(pairs_b)), axis_size=axis_size)  # the batch, inner
+        values = jax.vmap(each, in_axes=(None, 0))(shared, pairs)  # (N, B, ...): pairs major
+        out = jax.vmap(reduce, in_axes=1, axis_size=axis_size)(values)
+        return out, jax.tree.map(lambda _: True, out)
+
+    @jax.custom_jvp
+    def f(shared, pairs):
+        return batched(shared, pairs)
+
+    @f.defjvp
+    def f_jvp(primals, tangents):  # custom_vmap has no reverse mode: derivatives by the plain form
+        return jax.jvp(plain, primals, tangents)
+
+    return f

@@ -14,7 +14,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from ..core.pairs import every_pair
+from ..core.pairs import every_pair, flat_pairs, reduce_pairs
 from ..core.pytree import pytree_dataclass
 from . import contact
 from .geometry import Polyhedron, pad_polyhedra, prepare_polyhedron, signed_distance_given_rows, translate_polyhedron
@@ -100,8 +100,13 @@ def clearance(
     """
     H = joint_positions(arm, theta)
     if distance is None:  # the polyhedra's rows made once, not once per link
-        pair = lambda p0, p1, o: signed_distance_given_rows(p0, p1, *o)  # noqa: E731
-        d = every_pair(pair, H[:-1], H[1:], (polyhedra, jax.vmap(contact.rows)(polyhedra)))  # (n, P)
+        pairs = flat_pairs(H[:-1], H[1:], (polyhedra, jax.vmap(contact.rows)(polyhedra), active))
+        return reduce_pairs(_active_distance, jnp.min, None, pairs) - arm.radius
     else:
         d = every_pair(lambda p0, p1, o: distance(p0, p1, o)[0], H[:-1], H[1:], polyhedra)
     return jnp.min(jnp.where(active[None, :], d, jnp.inf)) - arm.radius
+
+
+def _active_distance(_, pair):
+    p0, p1, (polyhedron, rows, on) = pair
+    return jnp.where(on, signed_distance_given_rows(p0, p1, polyhedron, rows), jnp.inf)

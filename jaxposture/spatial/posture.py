@@ -26,6 +26,7 @@ import jax
 import jax.numpy as jnp
 
 from ..core.numerics import safe_norm, safe_normalize, safe_sqrt, wrap_angle
+from ..core.pairs import reduce_pairs
 from ..core.params import ControllerParams
 from ..core.posture_settings import clip_joints, posture_settings, scheduled_closeness
 from ..core.pytree import replace
@@ -215,6 +216,19 @@ def _fast_pair_jvp(primals, tangents):  # the rows are a function of the obstacl
     return jax.jvp(pair, drop(primals), drop(tangents))
 
 
+def _fast_term(shared, pair):
+    """One obstacle's (2,) escape angles and d_ij (inf when inactive), by :func:`_fast_pair`."""
+    pivot, orientation, axis, radius, safe_distance, rotation_step, exponent = shared
+    obstacle, row, on = pair
+    angles, d = _fast_pair(pivot, orientation, axis, obstacle, row, on, radius, safe_distance, rotation_step, exponent)
+    return angles, jnp.where(on, d, jnp.inf)
+
+
+def _compromise_closest(values):
+    angles, d = values
+    return compromise(angles), jnp.min(d)
+
+
 def compromise(angles: jax.Array) -> jax.Array:
     """Eq. (24): per angle g, largest positive plus most negative escape angle, (P, 2) -> (2,)."""
     return jnp.max(jnp.where(angles > 0, angles, 0.0), axis=0) + jnp.min(jnp.where(angles < 0, angles, 0.0), axis=0)
@@ -297,17 +311,21 @@ def desired_orientations(
             angle = jnp.arctan2(_norm(normal), _dot(translated, back))
             orientation = _rotate_about(translated, _normalize(normal), follow * angle)
         axis = tilt_axis(orientation, reference)
-        angles, d = escape_angles(
-            pivot, orientation, axis, obstacles, active, arm.radius, params.safe_distance, step,
-            distance, exponent, rows,
-        )  # fmt: skip
-        rotation = compromise(angles)  # Eq. (24)
+        if rows is None:
+            angles, d = escape_angles(
+                pivot, orientation, axis, obstacles, active, arm.radius, params.safe_distance, step,
+                distance, exponent,
+            )  # fmt: skip
+            rotation, d = compromise(angles), jnp.min(d)  # Eq. (24)
+        else:  # the same, by the unrolled kernel laid out obstacles-major under vmap
+            shared = (pivot, orientation, axis, arm.radius, params.safe_distance, step, exponent)
+            rotation, d = reduce_pairs(_fast_term, _compromise_closest, shared, (obstacles, rows, active))
         # Eq. (25): R(Δθ̃_i1, Δθ̃_i2) acts on the absolute angles of the link direction, i.e.
         # O^d has spherical angles (θ̃_i1 + Δθ̃_i1, θ̃_i2 + Δθ̃_i2) (Eq. 17). Written as turns,
         # R_z(Δθ̃_i1) R_k(Δθ̃_i2) O_i, which is the same and exact at Δθ̃ = 0 (no atan2 round trip).
         desired = _rotate_about(_rotate_about(orientation, axis, rotation[1]), z, rotation[0])
         motion = motion + (translated - desired)  # Eqs. (4), (6): ẋ_i = ẋ_{i+1} + r_i
-        return motion, (desired, jnp.min(d))
+        return motion, (desired, d)
 
     motion3, (distal_orientations, closest) = jax.lax.scan(
         backward, end_effector_motion, (H[3:], H[2:-1], O[2:], R[2:, :, 0], rotation_step[2:]), reverse=True

@@ -3,11 +3,12 @@
     python experiments/pair_layout.py [--batch 1024] [--rounds 3]
 
 Prints process CPU ns per link–polyhedron pair (float32, one CPU device, spatial_static's 9 links
-and 4 polyhedra, the smallest distance of each arm taken as the clearance takes it):
+and 4 polyhedra, the smallest pair distance of each arm, as the clearance takes it before its
+mask and the link radius):
 * batch-major: ``jax.vmap`` of the pairs' ``vmap`` (``core.pairs.every_pair``), as the clearance
   ran before, so the kernel's values lie (batch, pairs);
 * pairs-major: ``jax.vmap`` of ``core.pairs.reduce_pairs``, as the clearance runs now: (pairs, batch).
-Both give the same values (checked here); timed alternately, ten calls per round, the median of all.
+Both must give the same values (asserted); timed alternately, ten calls per round, the median of all.
 """
 
 import argparse
@@ -44,7 +45,7 @@ def batch_major(h, polyhedra, rows):
 
 
 def pairs_major(h, polyhedra, rows):
-    term = lambda _, pair: signed_distance_given_rows(pair[0], pair[1], *pair[2])  # noqa: E731
+    term = lambda _, pair: signed_distance_given_rows(pair[0], pair[1], *pair[2])
     return reduce_pairs(term, jnp.min, None, flat_pairs(h[:-1], h[1:], (polyhedra, rows)))
 
 
@@ -52,7 +53,7 @@ programs = {name: compiling.jit(jax.vmap(f, in_axes=(0, None, None))) for name, 
             (("batch-major", batch_major), ("pairs-major", pairs_major))}  # fmt: skip
 values = [np.asarray(f(H, polyhedra, rows)) for f in programs.values()]
 print(f"spatial_static, batch {args.batch}, {pairs // args.batch} pairs per arm, float32, one CPU device")
-print(f"largest difference between the two: {np.max(np.abs(values[0] - values[1])):.1e}")
+assert np.max(np.abs(values[0] - values[1])) <= 1e-6, "the two layouts disagree"
 times = {name: [] for name in programs}
 for _ in range(args.rounds):
     for name, f in programs.items():

@@ -104,9 +104,9 @@ def _cases(rng, B=7, N=5):
 
 def test_reduce_pairs_under_vmap_is_a_loop_over_the_batch_whichever_arguments_are_batched():
     (a, b), (c, w) = _cases(np.random.default_rng(1))
-    f = lambda shared, pairs: reduce_pairs(_term, _reduce, shared, pairs)  # noqa: E731
+    f = lambda shared, pairs: reduce_pairs(_term, _reduce, shared, pairs)
     for shared_axes, pairs_axes in (((0, 0), None), (None, (0, 0)), ((0, 0), (0, 0)), ((0, None), (None, 0))):
-        take = lambda tree, axes, i: jax.tree.map(lambda x, ax: x if ax is None else x[i], tree, axes)  # noqa: E731
+        take = lambda tree, axes, i: jax.tree.map(lambda x, ax: x if ax is None else x[i], tree, axes)
         shared_in = jax.tree.map(lambda x, ax: x if ax is not None else x[0], (a, b), shared_axes or (None, None))
         pairs_in = jax.tree.map(lambda x, ax: x if ax is not None else x[0], (c, w), pairs_axes or (None, None))
         got = jax.jit(jax.vmap(f, in_axes=(shared_axes, pairs_axes)))(shared_in, pairs_in)
@@ -127,7 +127,7 @@ def test_reduce_pairs_under_vmap_lays_the_pairs_major_and_the_batch_minor():
     (a, b), (c, w) = _cases(np.random.default_rng(2), B=7, N=5)
     jaxpr = jax.make_jaxpr(jax.vmap(lambda s, p: reduce_pairs(_term, _reduce, s, p)))((a, b), (c, w))
     shapes = {tuple(v.aval.shape) for eqn in jaxpr.jaxpr.eqns for e in _inner(eqn) for v in e.outvars}
-    assert (5, 7) in shapes and (7, 5) not in shapes  # term's values lie (pairs, batch)
+    assert (5, 7, 3) in shapes and (7, 5, 3) not in shapes  # term's a - c lies (pairs, batch, 3)
 
 
 def _inner(eqn):  # the equations of eqn and of the jaxprs inside it
@@ -141,13 +141,14 @@ def _inner(eqn):  # the equations of eqn and of the jaxprs inside it
 
 
 def test_reduce_pairs_derivatives_are_the_loops_forward_and_reverse_under_vmap():
+    # By design its derivatives come from the plain form (the rule is never differentiated).
     (a, b), (c, w) = _cases(np.random.default_rng(3))
 
     def total(fn, a, c):
         out = jax.vmap(fn)((a, b), (c, w))
         return jnp.sum(out[0] * out[1])
 
-    ours = lambda s, p: reduce_pairs(_term, _reduce, s, p)  # noqa: E731
+    ours = lambda s, p: reduce_pairs(_term, _reduce, s, p)
     for mode in (jax.grad, jax.jacfwd):
         got = mode(lambda a, c: total(ours, a, c), argnums=(0, 1))(a, c)
         want = mode(lambda a, c: total(_loop, a, c), argnums=(0, 1))(a, c)
@@ -186,3 +187,18 @@ def test_the_3d_backward_pass_by_the_fast_kernel_is_the_array_forms_under_vmap()
         np.testing.assert_allclose(fast[1][i], one[1], atol=1e-12)
     np.testing.assert_allclose(fast[0], array[0], atol=1e-9)
     np.testing.assert_allclose(fast[1], array[1], atol=1e-9)
+
+
+def test_the_3d_clearance_under_vmap_is_a_loop_over_the_arms():
+    # The clearance's batched path is reduce_pairs' rule with nothing shared (shared=None).
+    corners = np.array(list(np.ndindex(2, 2, 2)), float) * 2 - 1
+    polyhedra = pad_polyhedra(
+        [prepare_polyhedron(np.asarray(c) + 0.4 * corners) for c in ((1.6, 0.6, 1.0), (0, 1.5, 0.4))]
+    )
+    arm = SpatialArm(lengths=jnp.asarray([1.0, 0.9, 0.8]), base=jnp.zeros(3), radius=jnp.asarray(0.05))
+    theta = jnp.asarray(np.random.default_rng(5).normal(scale=0.8, size=(6, 3, 2)))
+    active = jnp.array([True, False])
+    got = jax.jit(jax.vmap(lambda t: spatial_obstacles.clearance(arm, t, polyhedra, active)))(theta)
+    want = [float(spatial_obstacles.clearance(arm, t, polyhedra, active)) for t in theta]
+    assert np.ptp(want) > 0.1  # the arms differ
+    np.testing.assert_allclose(got, want, atol=1e-12)

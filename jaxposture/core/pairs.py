@@ -1,5 +1,8 @@
 """Every link against every obstacle, as ONE ``vmap`` over the flattened pairs.
 
+:func:`reduce_pairs` also reduces over the pairs, and batched by ``vmap`` it lays its values
+(pairs, batch), the layout that vectorises (docs/performance.md#pairs-major-under-vmap).
+
 Nesting two ``vmap`` (links, then obstacles) traces each operation of the distance kernel through
 two batching levels, and the outer level broadcasts the obstacle's operands in each operation
 (docs/performance.md#the-3-d-compile-by-stage). What the obstacle alone gives is then made per
@@ -33,8 +36,8 @@ def flat_pairs(starts: jax.Array, ends: jax.Array, obstacles: Any) -> tuple[jax.
     P = leaves[0].shape[0] if leaves and leaves[0].ndim else -1
     if P < 0 or any(x.ndim == 0 or x.shape[0] != P for x in leaves):
         raise ValueError(f"obstacles must be leaves of one leading size P, got {[x.shape for x in leaves]}")
-    each_link = lambda x: jnp.repeat(x, P, axis=0)  # noqa: E731
-    each_obstacle = lambda x: jnp.tile(x, (n,) + (1,) * (x.ndim - 1))  # noqa: E731
+    each_link = lambda x: jnp.repeat(x, P, axis=0)
+    each_obstacle = lambda x: jnp.tile(x, (n,) + (1,) * (x.ndim - 1))
     return each_link(starts), each_link(ends), jax.tree.map(each_obstacle, obstacles)
 
 
@@ -42,9 +45,10 @@ def reduce_pairs(term: Callable, reduce: Callable, shared: Any, pairs: Any) -> A
     """``reduce(jax.vmap(term, in_axes=(None, 0))(shared, pairs))``: ``term`` of every pair (the
     leading axis of ``pairs``' leaves), then ``reduce`` over that axis.
 
-    Under ``jax.vmap`` it runs pairs-major, batch-minor: ``term``'s values lie (pairs, batch), so a
-    pair's obstacle operands are one value for a whole vector of the batch, where batch-major
-    (batch, pairs) would read them strided, lane by lane. ``term`` and ``reduce`` are static.
+    Under ``jax.vmap`` its values lie (pairs, batch), so a pair's obstacle operands are one value
+    per vector of the batch (a ``custom_vmap`` rule). Differentiated, it is the plain form, values
+    too (``custom_vmap`` has no reverse mode). ``term`` and ``reduce`` are static and key a cache:
+    pass module-level functions that close over no arrays.
     """
     return _pair_major(term, reduce)(shared, pairs)
 
@@ -59,7 +63,7 @@ def _pair_major(term: Callable, reduce: Callable) -> Callable:
     @batched.def_vmap
     def rule(axis_size, in_batched, shared, pairs):
         shared_b, pairs_b = in_batched
-        axes = lambda flags: jax.tree.map(lambda b: 0 if b else None, flags)  # noqa: E731
+        axes = lambda flags: jax.tree.map(lambda b: 0 if b else None, flags)
         pairs = jax.tree.map(lambda x, b: jnp.moveaxis(x, 0, 1) if b else x, pairs, pairs_b)  # (N, B, ...)
         each = jax.vmap(term, in_axes=(axes(shared_b), axes(pairs_b)), axis_size=axis_size)  # the batch, inner
         values = jax.vmap(each, in_axes=(None, 0))(shared, pairs)  # (N, B, ...): pairs major

@@ -177,12 +177,14 @@ def test_the_3d_backward_pass_by_the_fast_kernel_is_the_array_forms_under_vmap()
         params = replace(controller_params(jnp.float64, rotation_step=0.2), safe_distance=d_s)
         return spatial_posture.desired_orientations(arm, theta, polyhedra, active, motion, params, distance)
 
-    fast = jax.jit(jax.vmap(lambda t, s: orientations(t, s, None)))(theta, safe)
-    array = jax.vmap(lambda t, s: orientations(t, s, lambda p0, p1, o: escape_terms(p0, p1, o)))(theta, safe)
-    moved = np.asarray(jax.vmap(lambda t: orientations(t, jnp.asarray(1e-9), None)[0])(theta))
+    batched = jax.jit(jax.vmap(lambda t, s: orientations(t, s, None)))
+    fast = batched(theta, safe)
+    array = jax.jit(jax.vmap(lambda t, s: orientations(t, s, lambda p0, p1, o: escape_terms(p0, p1, o))))(theta, safe)
+    moved = np.asarray(batched(theta, jnp.full(6, 1e-9))[0])
     assert np.max(np.abs(np.asarray(fast[0]) - moved)) > 1e-2  # the obstacles act on these arms
+    single = jax.jit(lambda t, s: orientations(t, s, None))  # unbatched: the plain form
     for i in range(6):
-        one = orientations(theta[i], safe[i], None)  # unbatched: the plain form
+        one = single(theta[i], safe[i])
         np.testing.assert_allclose(fast[0][i], one[0], atol=1e-12)
         np.testing.assert_allclose(fast[1][i], one[1], atol=1e-12)
     np.testing.assert_allclose(fast[0], array[0], atol=1e-9)
@@ -199,6 +201,7 @@ def test_the_3d_clearance_under_vmap_is_a_loop_over_the_arms():
     theta = jnp.asarray(np.random.default_rng(5).normal(scale=0.8, size=(6, 3, 2)))
     active = jnp.array([True, False])
     got = jax.jit(jax.vmap(lambda t: spatial_obstacles.clearance(arm, t, polyhedra, active)))(theta)
-    want = [float(spatial_obstacles.clearance(arm, t, polyhedra, active)) for t in theta]
+    single = jax.jit(lambda t: spatial_obstacles.clearance(arm, t, polyhedra, active))  # unbatched: the plain form
+    want = [float(single(t)) for t in theta]
     assert np.ptp(want) > 0.1  # the arms differ
     np.testing.assert_allclose(got, want, atol=1e-12)

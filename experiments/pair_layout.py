@@ -44,9 +44,16 @@ def batch_major(h, polyhedra, rows):
     return jnp.min(d)
 
 
+def _term(_, pair):  # module-level: reduce_pairs caches on it
+    return signed_distance_given_rows(pair[0], pair[1], *pair[2])
+
+
+def _closest(d):
+    return jnp.min(d, axis=0)
+
+
 def pairs_major(h, polyhedra, rows):
-    term = lambda _, pair: signed_distance_given_rows(pair[0], pair[1], *pair[2])
-    return reduce_pairs(term, jnp.min, None, flat_pairs(h[:-1], h[1:], (polyhedra, rows)))
+    return reduce_pairs(_term, _closest, None, flat_pairs(h[:-1], h[1:], (polyhedra, rows)))
 
 
 programs = {name: compiling.jit(jax.vmap(f, in_axes=(0, None, None))) for name, f in

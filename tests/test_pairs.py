@@ -81,14 +81,14 @@ def test_the_3d_clearance_has_the_loops_derivatives_in_the_angles_and_the_obstac
         np.testing.assert_allclose(g, w, atol=1e-12)
 
 
-def _term(shared, pair):  # two outputs, depending on every leaf of both arguments
+def _term(shared, pair):  # two outputs, depending on every leaf of both arguments; elementwise
     (a, b), (c, w) = shared, pair
-    return jnp.sum((a - c) ** 2) * w + b * jnp.sin(c[0]), w * c[1]
+    return jnp.sum((a - c) ** 2, axis=-1) * w + b * jnp.sin(c[..., 0]), w * c[..., 1]
 
 
-def _reduce(values):
+def _reduce(values):  # over the pairs, axis 0
     x, y = values
-    return jnp.min(x), jnp.max(x) + jnp.sum(y)
+    return jnp.min(x, axis=0), jnp.max(x, axis=0) + jnp.sum(y, axis=0)
 
 
 def _loop(shared, pairs):  # the plain definition, one pair at a time
@@ -128,6 +128,22 @@ def test_reduce_pairs_under_vmap_lays_the_pairs_major_and_the_batch_minor():
     jaxpr = jax.make_jaxpr(jax.vmap(lambda s, p: reduce_pairs(_term, _reduce, s, p)))((a, b), (c, w))
     shapes = {tuple(v.aval.shape) for eqn in jaxpr.jaxpr.eqns for e in _inner(eqn) for v in e.outvars}
     assert (5, 7, 3) in shapes and (7, 5, 3) not in shapes  # term's a - c lies (pairs, batch, 3)
+
+
+def test_reduce_pairs_runs_its_term_once_over_all_the_pairs_not_under_vmap():
+    # The term is elementwise, so it is traced once with the pairs (and the batch) as leading
+    # axes; batched by vmap, each of an unrolled kernel's operations would be traced per level.
+    seen = []
+
+    def term(shared, pair):
+        seen.append(pair[0].shape)
+        return _term(shared, pair)
+
+    (a, b), (c, w) = _cases(np.random.default_rng(6), B=7, N=5)
+    plain = jax.make_jaxpr(lambda s, p: reduce_pairs(term, _reduce, s, p))((a[0], b[0]), (c[0], w[0]))
+    batched = jax.make_jaxpr(jax.vmap(lambda s, p: reduce_pairs(term, _reduce, s, p)))((a, b), (c, w))
+    assert plain.jaxpr.eqns and batched.jaxpr.eqns
+    assert seen and set(seen) <= {(5, 3), (5, 7, 3)}, seen
 
 
 def _inner(eqn):  # the equations of eqn and of the jaxprs inside it

@@ -45,29 +45,45 @@ def reduce_pairs(term: Callable, reduce: Callable, shared: Any, pairs: Any) -> A
     """``reduce(jax.vmap(term, in_axes=(None, 0))(shared, pairs))``: ``term`` of every pair (the
     leading axis of ``pairs``' leaves), then ``reduce`` over that axis.
 
+    ``term`` must be elementwise: written for one pair, its leaves' trailing axes indexed
+    ``x[..., i]``, so that when every leaf carries the same number of leading axes (which
+    broadcast: size 1 for a shared leaf) it gives one value per pair
+    (:func:`jaxposture.spatial.contact.contact` is). ``reduce`` reduces axis 0 and keeps the rest.
+    Then no ``vmap`` batches ``term``: it runs once over all the pairs, which traces each of its
+    operations once (an unrolled kernel has thousands; under two levels of ``vmap`` their batching
+    was most of a 3-D program's trace, docs/performance.md#the-3-d-compile-by-stage).
+
     Under ``jax.vmap`` its values lie (pairs, batch), so a pair's obstacle operands are one value
-    per vector of the batch (a ``custom_vmap`` rule). Differentiated, it is the plain form, values
-    too (``custom_vmap`` has no reverse mode). ``term`` and ``reduce`` are static and key a cache:
-    pass module-level functions that close over no arrays.
+    per vector of the batch (a ``custom_vmap`` rule). Differentiated, it is the ``vmap`` form
+    above, values too (``custom_vmap`` has no reverse mode; ``term``'s own custom JVPs then see
+    one pair). ``term`` and ``reduce`` are static and key a cache: pass module-level functions
+    that close over no arrays.
     """
     return _pair_major(term, reduce)(shared, pairs)
 
 
 @functools.lru_cache(maxsize=64)
 def _pair_major(term: Callable, reduce: Callable) -> Callable:
-    def plain(shared, pairs):
+    def per_pair(shared, pairs):  # the definition, differentiated
         return reduce(jax.vmap(term, in_axes=(None, 0))(shared, pairs))
 
-    batched = jax.custom_batching.custom_vmap(plain)
+    @jax.jit  # traced once per shape, then reused by every program that runs it (JAX's cache)
+    def broadcast(shared, pairs):
+        return reduce(term(shared, pairs))
+
+    def at_once(shared, pairs):  # the same values, term broadcast over the pairs' leading axis
+        return broadcast(jax.tree.map(lambda x: x[None], shared), pairs)
+
+    batched = jax.custom_batching.custom_vmap(at_once)
 
     @batched.def_vmap
     def rule(axis_size, in_batched, shared, pairs):
         shared_b, pairs_b = in_batched
-        axes = lambda flags: jax.tree.map(lambda b: 0 if b else None, flags)
-        pairs = jax.tree.map(lambda x, b: jnp.moveaxis(x, 0, 1) if b else x, pairs, pairs_b)  # (N, B, ...)
-        each = jax.vmap(term, in_axes=(axes(shared_b), axes(pairs_b)), axis_size=axis_size)  # the batch, inner
-        values = jax.vmap(each, in_axes=(None, 0))(shared, pairs)  # (N, B, ...): pairs major
-        out = jax.vmap(reduce, in_axes=1, axis_size=axis_size)(values)
+        # Pairs (N, B, ...), shared (1, B, ...); size 1 where not batched. The same ranks
+        # throughout, so that term broadcasts with no rank promotion.
+        shared = jax.tree.map(lambda x, b: x[None] if b else x[None, None], shared, shared_b)
+        pairs = jax.tree.map(lambda x, b: jnp.moveaxis(x, 0, 1) if b else x[:, None], pairs, pairs_b)
+        out = jax.tree.map(lambda x: jnp.broadcast_to(x, (axis_size, *x.shape[1:])), broadcast(shared, pairs))
         return out, jax.tree.map(lambda _: True, out)
 
     @jax.custom_jvp
@@ -75,7 +91,7 @@ def _pair_major(term: Callable, reduce: Callable) -> Callable:
         return batched(shared, pairs)
 
     @f.defjvp
-    def f_jvp(primals, tangents):  # custom_vmap has no reverse mode: derivatives by the plain form
-        return jax.jvp(plain, primals, tangents)
+    def f_jvp(primals, tangents):  # custom_vmap has no reverse mode: derivatives by the vmap form
+        return jax.jvp(per_pair, primals, tangents)
 
     return f

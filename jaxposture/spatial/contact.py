@@ -78,8 +78,9 @@ def rows(polyhedron) -> Rows:
 
 
 def _features(r: Rows):
-    """The rows as lists of scalars (one per vertex, edge, face, direction)."""
-    triples = lambda x: [(x[i, 0], x[i, 1], x[i, 2]) for i in range(x.shape[0])]  # noqa: E731
+    """The rows as lists of scalars (one per vertex, edge, face, direction), each with the rows'
+    leading axes, if any (see :func:`contact`)."""
+    triples = lambda x: [(x[..., i, 0], x[..., i, 1], x[..., i, 2]) for i in range(x.shape[-2])]  # noqa: E731
     return triples(r.vertices), triples(r.starts), triples(r.edges), triples(r.normals), triples(r.directions)
 
 
@@ -101,10 +102,13 @@ def contact(p0, p1, polyhedron, clip: bool = False):
 
     With ``clip``, also (meet, enter, leave): the Cyrus-Beck clip of the segment by the face
     planes, the part inside being tau in [enter, leave] (meet: enter <= leave).
+
+    Every operation is elementwise, so the ends' coordinates and the rows' leaves may carry
+    leading axes that broadcast (many pairs at once, :func:`jaxposture.core.pairs.reduce_pairs`).
     """
     r = polyhedron if isinstance(polyhedron, Rows) else rows(polyhedron)
     vertices, starts, edges, normals, directions = _features(r)
-    offsets = [r.offsets[f] for f in range(len(normals))]
+    offsets = [r.offsets[..., f] for f in range(len(normals))]
     s = _sub(p1, p0)
     s_sq = _dot(s, s)
     s_inv_sq = safe_inverse(s_sq)
@@ -130,7 +134,7 @@ def contact(p0, p1, polyhedron, clip: bool = False):
         g = (t * s[0] - w[0], t * s[1] - w[1], t * s[2] - w[2])
         state = offer(state, _dot(g, g), one, t, one, g)
     for j, (a, e) in enumerate(zip(starts, edges)):
-        e_inv_sq = r.edge_inv_sq[j]
+        e_inv_sq = r.edge_inv_sq[..., j]
         # Each segment end onto the edge.
         for end, t_end in ((p0, zero), (p1, one)):
             q = _sub(end, a)
@@ -157,7 +161,7 @@ def contact(p0, p1, polyhedron, clip: bool = False):
             on = None
             for h in range(len(normals)):
                 if h != g:
-                    ok = height[h] <= height[g] * r.cosines[h, g]
+                    ok = height[h] <= height[g] * r.cosines[..., h, g]
                     on = ok if on is None else on & ok
             state = offer(
                 state,
@@ -212,7 +216,8 @@ def contact(p0, p1, polyhedron, clip: bool = False):
 
 def noise_floor(p0, p1, r: Rows) -> Array:
     """Distances below this (64 eps times the largest coordinate) have no reliable direction."""
-    ends = jnp.maximum(jnp.max(jnp.abs(jnp.stack(p0))), jnp.max(jnp.abs(jnp.stack(p1))))
+    largest = lambda p: jnp.maximum(jnp.maximum(jnp.abs(p[0]), jnp.abs(p[1])), jnp.abs(p[2]))  # noqa: E731
+    ends = jnp.maximum(largest(p0), largest(p1))
     scale = jnp.maximum(r.scale, ends)
     return jax.lax.stop_gradient(64 * jnp.finfo(scale.dtype).eps * scale)
 
@@ -226,9 +231,10 @@ def turning_terms(p0: Array, p1: Array, polyhedron, tilt: Array) -> tuple[Array,
     division is left to the caller, so that one kernel ends with it (``posture.escape_angles``).
 
     Args: p0, p1: (3,) the link's ends; polyhedron: one Polyhedron or its :class:`Rows`;
-    tilt: (3,) the θ̃_2 axis k.
+    tilt: (3,) the θ̃_2 axis k. Elementwise as :func:`contact`: the ends, the rows and the tilt
+    may carry leading axes that broadcast.
     """
-    a, b = (p0[0], p0[1], p0[2]), (p1[0], p1[1], p1[2])
+    a, b = (p0[..., 0], p0[..., 1], p0[..., 2]), (p1[..., 0], p1[..., 1], p1[..., 2])
     r = polyhedron if isinstance(polyhedron, Rows) else rows(polyhedron)
     c, (meet, enter, leave) = contact(a, b, r, clip=True)
     separated = c.separation > 0
@@ -241,5 +247,5 @@ def turning_terms(p0: Array, p1: Array, polyhedron, tilt: Array) -> tuple[Array,
     # Touching by the axes but missed by the clip (rounding): the closest point is a common point.
     tau = jnp.where(separated | ~meet, c.tau, 0.5 * (enter + leave))
     den = safe_sqrt(_dot(s, s)) * length
-    m2 = tilt[0] * moment[0] + tilt[1] * moment[1] + tilt[2] * moment[2]
+    m2 = tilt[..., 0] * moment[0] + tilt[..., 1] * moment[1] + tilt[..., 2] * moment[2]
     return jnp.where(separated, distance, c.separation), 1.0 - tau, moment[2], m2, den

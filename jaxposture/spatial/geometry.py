@@ -159,14 +159,16 @@ def translate_polyhedron(polyhedron: Polyhedron, offset) -> Polyhedron:
 # ----------------------------------------------------------------------------- device side
 
 
-def _check(p0: Array, p1: Array, polyhedron: Polyhedron) -> None:
-    assert p0.shape == (3,) and p1.shape == (3,), f"p0, p1 must be (3,), got {p0.shape}, {p1.shape}"
-    v, e, c, n, u = (getattr(polyhedron, field) for field in FIELDS)
-    assert v.ndim == 2 and v.shape[1] == 3, f"vertices must be (V, 3), got {v.shape}"
-    assert e.ndim == 3 and e.shape[1:] == (2, 3), f"edges must be (E, 2, 3), got {e.shape}"
-    assert c.ndim == 2 and c.shape[1] == 3, f"face_points must be (F, 3), got {c.shape}"
-    assert n.shape == c.shape, f"normals must be (F, 3) like face_points, got {n.shape}"
-    assert u.ndim == 2 and u.shape[1] == 3, f"edge_directions must be (D, 3), got {u.shape}"
+def _check(p0: Array, p1: Array, polyhedron: Polyhedron, lead: int = 0) -> None:
+    """Shapes of one pair, past ``lead`` leading (broadcasting) axes."""
+    shape = lambda x: x.shape[lead:]  # noqa: E731
+    assert shape(p0) == (3,) and shape(p1) == (3,), f"p0, p1 must be (3,), got {p0.shape}, {p1.shape}"
+    v, e, c, n, u = (shape(getattr(polyhedron, field)) for field in FIELDS)
+    assert len(v) == 2 and v[1] == 3, f"vertices must be (V, 3), got {v}"
+    assert len(e) == 3 and e[1:] == (2, 3), f"edges must be (E, 2, 3), got {e}"
+    assert len(c) == 2 and c[1] == 3, f"face_points must be (F, 3), got {c}"
+    assert n == c, f"normals must be (F, 3) like face_points, got {n}"
+    assert len(u) == 2 and u[1] == 3, f"edge_directions must be (D, 3), got {u}"
 
 
 # Points and directions are triples of arrays: (x, y, z), each () or one entry per feature.
@@ -443,8 +445,12 @@ def signed_distance_given_rows(p0: Array, p1: Array, polyhedron: Polyhedron, row
     """:func:`signed_distance`, with the polyhedron's :func:`jaxposture.spatial.contact.rows` made
     by the caller (once for all the links, not once per pair). ``rows`` must be
     ``contact.rows(polyhedron)``: the value comes from the rows, and differentiated, the value and
-    derivative from the polyhedron (the rows' own tangents are not used)."""
-    _check(p0, p1, polyhedron)
+    derivative from the polyhedron (the rows' own tangents are not used).
+
+    Elementwise as the kernel is: all arguments may carry the same number of leading axes, which
+    broadcast (many pairs at once, :func:`jaxposture.core.pairs.reduce_pairs`); differentiated,
+    one pair only."""
+    _check(p0, p1, polyhedron, p0.ndim - 1)
     return _signed_distance_given_rows(p0, p1, polyhedron, rows)
 
 

@@ -101,9 +101,13 @@ def clearance(
     H = joint_positions(arm, theta)
     if distance is None:  # the polyhedra's rows made once, not once per link
         pairs = flat_pairs(H[:-1], H[1:], (polyhedra, jax.vmap(contact.rows)(polyhedra), active))
-        return reduce_pairs(_active_distance, jnp.min, None, pairs) - arm.radius
+        return reduce_pairs(_active_distance, _closest, None, pairs) - arm.radius
     d = every_pair(lambda p0, p1, o: distance(p0, p1, o)[0], H[:-1], H[1:], polyhedra)
     return jnp.min(jnp.where(active[None, :], d, jnp.inf)) - arm.radius
+
+
+def _closest(d):
+    return jnp.min(d, axis=0)
 
 
 def _active_distance(_, pair):

@@ -201,7 +201,7 @@ def _fast_pair(pivot, orientation, axis, obstacle, rows, active, radius, safe_di
     rate = -2.0 * lever * closeness * rotation_step
     angles = jax.lax.complex(jnp.where(near, rate * m1, 0.0), jnp.where(near, rate * m2, 0.0))
     angles = angles / jax.lax.complex(jnp.where(near, den, 1.0), jnp.zeros_like(den))
-    return jnp.stack([jnp.real(angles), jnp.imag(angles)]), d
+    return jnp.stack([jnp.real(angles), jnp.imag(angles)], axis=-1), d  # axis -1: elementwise (reduce_pairs)
 
 
 @_fast_pair.defjvp
@@ -217,7 +217,8 @@ def _fast_pair_jvp(primals, tangents):  # the rows are a function of the obstacl
 
 
 def _fast_term(shared, pair):
-    """One obstacle's (2,) escape angles and d_ij (inf when inactive), by :func:`_fast_pair`."""
+    """One obstacle's (2,) escape angles and d_ij (inf when inactive), by :func:`_fast_pair`;
+    elementwise, for :func:`~jaxposture.core.pairs.reduce_pairs`."""
     pivot, orientation, axis, radius, safe_distance, rotation_step, exponent = shared
     obstacle, row, on = pair
     angles, d = _fast_pair(pivot, orientation, axis, obstacle, row, on, radius, safe_distance, rotation_step, exponent)
@@ -226,7 +227,7 @@ def _fast_term(shared, pair):
 
 def _compromise_closest(values):
     angles, d = values
-    return compromise(angles), jnp.min(d)
+    return compromise(angles), jnp.min(d, axis=0)
 
 
 def compromise(angles: jax.Array) -> jax.Array:

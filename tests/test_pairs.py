@@ -4,9 +4,11 @@ Python loops over the pairs and the batch."""
 import jax
 import jax.numpy as jnp
 import numpy as np
+import pytest
 
 from jaxposture.core.pairs import every_pair, reduce_pairs
 from jaxposture.core.params import controller_params
+from jaxposture.core.posture_settings import PostureSettings
 from jaxposture.core.pytree import replace
 from jaxposture.spatial import obstacles as spatial_obstacles
 from jaxposture.spatial import posture as spatial_posture
@@ -105,7 +107,8 @@ def _cases(rng, B=7, N=5):
 def test_reduce_pairs_under_vmap_is_a_loop_over_the_batch_whichever_arguments_are_batched():
     (a, b), (c, w) = _cases(np.random.default_rng(1))
     f = lambda shared, pairs: reduce_pairs(_term, _reduce, shared, pairs)
-    for shared_axes, pairs_axes in (((0, 0), None), (None, (0, 0)), ((0, 0), (0, 0)), ((0, None), (None, 0))):
+    cases = (((0, 0), None), (None, (0, 0)), ((0, 0), (0, 0)), ((0, None), (None, 0)), ((None, 0), None))
+    for shared_axes, pairs_axes in cases:  # the last: an output (y) that depends on nothing batched
         take = lambda tree, axes, i: jax.tree.map(lambda x, ax: x if ax is None else x[i], tree, axes)
         shared_in = jax.tree.map(lambda x, ax: x if ax is not None else x[0], (a, b), shared_axes or (None, None))
         pairs_in = jax.tree.map(lambda x, ax: x if ax is not None else x[0], (c, w), pairs_axes or (None, None))
@@ -128,6 +131,21 @@ def test_reduce_pairs_under_vmap_lays_the_pairs_major_and_the_batch_minor():
     jaxpr = jax.make_jaxpr(jax.vmap(lambda s, p: reduce_pairs(_term, _reduce, s, p)))((a, b), (c, w))
     shapes = {tuple(v.aval.shape) for eqn in jaxpr.jaxpr.eqns for e in _inner(eqn) for v in e.outvars}
     assert (5, 7, 3) in shapes and (7, 5, 3) not in shapes  # term's a - c lies (pairs, batch, 3)
+
+
+def _reduce_all(values):  # reduces the batch axis too: refused under vmap
+    x, y = values
+    return jnp.min(x), jnp.max(x) + jnp.sum(y)
+
+
+def test_reduce_pairs_refuses_a_reduce_over_more_than_the_pairs_and_takes_python_numbers():
+    (a, b), (c, w) = _cases(np.random.default_rng(7))
+    with pytest.raises(ValueError, match="reduce must reduce axis 0 only"):
+        jax.vmap(lambda s, p: reduce_pairs(_term, _reduce_all, s, p))((a, b), (c, w))
+    got = jax.vmap(lambda s, p: reduce_pairs(_term, _reduce, s, p), in_axes=((0, None), 0))((a, 2.0), (c, w))
+    for i in range(7):  # eager vmap, a Python float shared
+        for g, v in zip(got, _loop((a[i], 2.0), (c[i], w[i]))):
+            np.testing.assert_allclose(g[i], v, rtol=1e-12)
 
 
 def test_reduce_pairs_runs_its_term_once_over_all_the_pairs_not_under_vmap():
@@ -220,4 +238,59 @@ def test_the_3d_clearance_under_vmap_is_a_loop_over_the_arms():
     single = jax.jit(lambda t: spatial_obstacles.clearance(arm, t, polyhedra, active))  # unbatched: the plain form
     want = [float(single(t)) for t in theta]
     assert np.ptp(want) > 0.1  # the arms differ
+    np.testing.assert_allclose(got, want, atol=1e-12)
+
+
+def test_the_3d_escapes_with_obstacles_and_a_setting_per_arm_are_the_array_forms():
+    # Pair leaves batched (each arm its own obstacles, as compare stacks scenes) and a batched
+    # distance_exponent (a shared leaf) through the unrolled kernel's broadcast form.
+    corners = np.array(list(np.ndindex(2, 2, 2)), float) * 2 - 1
+    boxes = [prepare_polyhedron(np.asarray(c) + 0.4 * corners) for c in ((1.8, 0.5, 1.6), (0.6, 1.7, 1.2))]
+    polyhedra, active = pad_polyhedra(boxes), jnp.array([True, True])
+    arm = SpatialArm(lengths=jnp.asarray([1.0, 0.9, 0.8, 0.7, 0.6]), base=jnp.zeros(3), radius=jnp.asarray(0.05))
+    rng = np.random.default_rng(8)
+    theta = jnp.asarray(rng.normal(scale=0.6, size=(5, 5, 2)))
+    offsets = jnp.asarray(rng.normal(scale=0.2, size=(5, 2, 3)))
+    exponent = jnp.asarray(rng.uniform(0.5, 2.0, size=5))
+    motion = jnp.asarray([0.02, -0.01, 0.03])
+
+    def orientations(theta, offset, p, distance):
+        params = replace(controller_params(jnp.float64, rotation_step=0.2), safe_distance=jnp.asarray(1.2))
+        params = replace(params, settings=PostureSettings(distance_exponent=p))
+        moved = translate_polyhedron(polyhedra, offset)
+        return spatial_posture.desired_orientations(arm, theta, moved, active, motion, params, distance)
+
+    array_form = lambda p0, p1, o: escape_terms(p0, p1, o)  # noqa: E731  (not escape_terms itself)
+    fast = jax.jit(jax.vmap(lambda t, o, p: orientations(t, o, p, None)))(theta, offsets, exponent)
+    array = jax.jit(jax.vmap(lambda t, o, p: orientations(t, o, p, array_form)))(theta, offsets, exponent)
+    neutral = jax.jit(jax.vmap(lambda t, o: orientations(t, o, 0.0, None)))(theta, offsets)
+    assert np.max(np.abs(np.asarray(fast[0]) - np.asarray(neutral[0]))) > 1e-3  # the setting acts
+    np.testing.assert_allclose(fast[0], array[0], atol=1e-9)
+    np.testing.assert_allclose(fast[1], array[1], atol=1e-9)
+
+
+def test_the_3d_clearance_with_obstacles_per_arm_is_a_loop_over_signed_distance():
+    # Pair leaves batched, nothing shared; 6 pairs and 4 arms, so a pairs/batch mix-up shows in
+    # the shapes. The reference evaluates each pair on its own (no broadcast form).
+    corners = np.array(list(np.ndindex(2, 2, 2)), float) * 2 - 1
+    polyhedra = pad_polyhedra(
+        [prepare_polyhedron(np.asarray(c) + 0.4 * corners) for c in ((1.6, 0.6, 1.0), (0, 1.5, 0.4))]
+    )
+    arm = SpatialArm(lengths=jnp.asarray([1.0, 0.9, 0.8]), base=jnp.zeros(3), radius=jnp.asarray(0.05))
+    rng = np.random.default_rng(9)
+    theta = jnp.asarray(rng.normal(scale=0.8, size=(4, 3, 2)))
+    offsets = jnp.asarray(rng.normal(scale=0.3, size=(4, 2, 3)))
+    active = jnp.array([True, True])
+
+    def ours(t, offset):
+        return spatial_obstacles.clearance(arm, t, translate_polyhedron(polyhedra, offset), active)
+
+    def loop(t, offset):
+        moved, H = translate_polyhedron(polyhedra, offset), joint_positions(arm, t)
+        each = [jax.tree.map(lambda x, j=j: x[j], moved) for j in range(2)]
+        return min(float(signed_distance(H[i], H[i + 1], o)) for i in range(3) for o in each) - 0.05
+
+    got = jax.jit(jax.vmap(ours))(theta, offsets)
+    want = [loop(theta[k], offsets[k]) for k in range(4)]
+    assert got.shape == (4,) and np.ptp(want) > 0.1
     np.testing.assert_allclose(got, want, atol=1e-12)

@@ -1,7 +1,8 @@
-"""Every link against every obstacle, as ONE ``vmap`` over the flattened pairs.
+"""Every link against every obstacle, as the flattened pairs: :func:`every_pair` as ONE ``vmap``
+over them, :func:`reduce_pairs` as one elementwise call over them all, reduced.
 
-:func:`reduce_pairs` also reduces over the pairs, and batched by ``vmap`` it lays its values
-(pairs, batch), the layout that vectorises (docs/performance.md#pairs-major-under-vmap).
+Batched by ``vmap``, :func:`reduce_pairs` lays its values (pairs, batch), the layout that
+vectorises (docs/performance.md#pairs-major-under-vmap).
 
 Nesting two ``vmap`` (links, then obstacles) traces each operation of the distance kernel through
 two batching levels, and the outer level broadcasts the obstacle's operands in each operation
@@ -48,8 +49,10 @@ def reduce_pairs(term: Callable, reduce: Callable, shared: Any, pairs: Any) -> A
     ``term`` must be elementwise: written for one pair, its leaves' trailing axes indexed
     ``x[..., i]``, so that when every leaf carries the same number of leading axes (which
     broadcast: size 1 for a shared leaf) it gives one value per pair
-    (:func:`jaxposture.spatial.contact.contact` is). ``reduce`` reduces axis 0 and keeps the rest.
-    Then no ``vmap`` batches ``term``: it runs once over all the pairs, which traces each of its
+    (:func:`jaxposture.spatial.contact.contact` is). So it must not reduce, stack or concatenate
+    over its leaves' leading axes, and a per-pair scalar meets a shared vector as ``s[..., None]``.
+    ``reduce`` reduces axis 0 only and keeps the other axes in place (``jnp.min(x, axis=0)``, not
+    ``jnp.min``). Then no ``vmap`` batches ``term``: it runs once over all the pairs, which traces each of its
     operations once (an unrolled kernel has thousands; under two levels of ``vmap`` their batching
     was most of a 3-D program's trace, docs/performance.md#the-3-d-compile-by-stage).
 
@@ -72,7 +75,7 @@ def _pair_major(term: Callable, reduce: Callable) -> Callable:
         return reduce(term(shared, pairs))
 
     def at_once(shared, pairs):  # the same values, term broadcast over the pairs' leading axis
-        return broadcast(jax.tree.map(lambda x: x[None], shared), pairs)
+        return broadcast(jax.tree.map(lambda x: jnp.asarray(x)[None], shared), pairs)
 
     batched = jax.custom_batching.custom_vmap(at_once)
 
@@ -81,9 +84,17 @@ def _pair_major(term: Callable, reduce: Callable) -> Callable:
         shared_b, pairs_b = in_batched
         # Pairs (N, B, ...), shared (1, B, ...); size 1 where not batched. The same ranks
         # throughout, so that term broadcasts with no rank promotion.
-        shared = jax.tree.map(lambda x, b: x[None] if b else x[None, None], shared, shared_b)
-        pairs = jax.tree.map(lambda x, b: jnp.moveaxis(x, 0, 1) if b else x[:, None], pairs, pairs_b)
-        out = jax.tree.map(lambda x: jnp.broadcast_to(x, (axis_size, *x.shape[1:])), broadcast(shared, pairs))
+        element = lambda x, b: x[0] if b else x  # noqa: E731
+        one = jax.tree.map(element, shared, shared_b), jax.tree.map(element, pairs, pairs_b)
+        want = [x.shape for x in jax.tree.leaves(jax.eval_shape(at_once, *one))]
+        lift = lambda x, b: jnp.asarray(x)[None] if b else jnp.asarray(x)[None, None]  # noqa: E731
+        shared = jax.tree.map(lift, shared, shared_b)
+        pairs = jax.tree.map(lambda x, b: jnp.moveaxis(x, 0, 1) if b else jnp.asarray(x)[:, None], pairs, pairs_b)
+        out = broadcast(shared, pairs)
+        for x, shape in zip(jax.tree.leaves(out), want):
+            if x.ndim != len(shape) + 1 or x.shape[0] not in (1, axis_size) or x.shape[1:] != shape:
+                raise ValueError(f"reduce must reduce axis 0 only and keep the rest: got {x.shape}, one pair's {shape}")
+        out = jax.tree.map(lambda x: jnp.broadcast_to(x, (axis_size, *x.shape[1:])), out)
         return out, jax.tree.map(lambda _: True, out)
 
     @jax.custom_jvp

@@ -103,8 +103,9 @@ def contact(p0, p1, polyhedron, clip: bool = False):
     With ``clip``, also (meet, enter, leave): the Cyrus-Beck clip of the segment by the face
     planes, the part inside being tau in [enter, leave] (meet: enter <= leave).
 
-    Every operation is elementwise, so the ends' coordinates and the rows' leaves may carry
-    leading axes that broadcast (many pairs at once, :func:`jaxposture.core.pairs.reduce_pairs`).
+    Every operation is elementwise, so the ends' coordinates and the :class:`Rows`' leaves (not a
+    Polyhedron's) may carry leading axes that broadcast (many pairs at once,
+    :func:`jaxposture.core.pairs.reduce_pairs`).
     """
     r = polyhedron if isinstance(polyhedron, Rows) else rows(polyhedron)
     vertices, starts, edges, normals, directions = _features(r)
@@ -231,8 +232,9 @@ def turning_terms(p0: Array, p1: Array, polyhedron, tilt: Array) -> tuple[Array,
     division is left to the caller, so that one kernel ends with it (``posture.escape_angles``).
 
     Args: p0, p1: (3,) the link's ends; polyhedron: one Polyhedron or its :class:`Rows`;
-    tilt: (3,) the θ̃_2 axis k. Elementwise as :func:`contact`: the ends, the rows and the tilt
-    may carry leading axes that broadcast.
+    tilt: (3,) the θ̃_2 axis k. Elementwise as :func:`contact`: the ends, the tilt and the
+    polyhedron's :class:`Rows` (not a Polyhedron: :func:`rows` is per polyhedron) may carry
+    leading axes that broadcast.
     """
     a, b = (p0[..., 0], p0[..., 1], p0[..., 2]), (p1[..., 0], p1[..., 1], p1[..., 2])
     r = polyhedron if isinstance(polyhedron, Rows) else rows(polyhedron)

@@ -187,7 +187,8 @@ def _fast_pair(pivot, orientation, axis, obstacle, rows, active, radius, safe_di
 
     Differentiated, it is :func:`_pair` (the custom JVP), values and derivatives: differentiating
     the unrolled kernel itself would compile for minutes, and a derivative program has many
-    consumers of its values, into each of which XLA would copy the kernel.
+    consumers of its values, into each of which XLA would copy the kernel. Elementwise, so it runs
+    on many pairs at once (leading axes that broadcast); differentiated, one pair only.
     """
     terms = contact.turning_terms(pivot - orientation, pivot, rows, axis)
     dist, lever, m1, m2, den = (x.astype(orientation.dtype) for x in terms)

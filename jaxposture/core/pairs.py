@@ -93,7 +93,9 @@ def _pair_major(term: Callable, reduce: Callable) -> Callable:
         out = broadcast(shared, pairs)
         for x, shape in zip(jax.tree.leaves(out), want):
             if x.ndim != len(shape) + 1 or x.shape[0] not in (1, axis_size) or x.shape[1:] != shape:
-                raise ValueError(f"reduce must reduce axis 0 only and keep the rest: got {x.shape}, one pair's {shape}")
+                raise ValueError(
+                    f"reduce must reduce axis 0 only and keep the rest: got {x.shape}, one element's {shape}"
+                )
         out = jax.tree.map(lambda x: jnp.broadcast_to(x, (axis_size, *x.shape[1:])), out)
         return out, jax.tree.map(lambda _: True, out)
 

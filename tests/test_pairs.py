@@ -21,6 +21,17 @@ from jaxposture.spatial.geometry import (
 )
 from jaxposture.spatial.kinematics import SpatialArm, joint_positions
 
+_CORNERS = np.array(list(np.ndindex(2, 2, 2)), float) * 2 - 1
+
+
+def _box(centre, half=0.4):
+    """An axis-aligned cube about ``centre``, prepared as a hull."""
+    return prepare_polyhedron(np.asarray(centre) + half * _CORNERS)
+
+
+def _arm(*lengths):
+    return SpatialArm(lengths=jnp.asarray(lengths), base=jnp.zeros(3), radius=jnp.asarray(0.05))
+
 
 def test_every_pair_is_a_loop_over_links_and_obstacles():
     rng = np.random.default_rng(0)
@@ -39,11 +50,10 @@ def test_every_pair_is_a_loop_over_links_and_obstacles():
 
 
 def test_the_3d_clearance_is_the_smallest_pair_distance_of_a_loop():
-    corners = np.array(list(np.ndindex(2, 2, 2)), float) * 2 - 1
-    boxes = [prepare_polyhedron(np.asarray(c) + h * corners) for c, h in (((2.0, 0.5, 1.0), 0.4), ((0, 2.0, 0), 0.3))]
+    boxes = [_box((2.0, 0.5, 1.0)), _box((0, 2.0, 0), 0.3)]
     wedge = prepare_polyhedron(np.array([[1, -1, 0], [2, -1, 0], [1, -2, 0], [1, -1, 1.0]]))  # fewer features: padded
     polyhedra = pad_polyhedra([*boxes, wedge])
-    arm = SpatialArm(lengths=jnp.asarray([1.0, 0.9, 0.8, 0.7]), base=jnp.zeros(3), radius=jnp.asarray(0.05))
+    arm = _arm(1.0, 0.9, 0.8, 0.7)
     theta = jnp.asarray([[0.3, 0.2], [0.4, -0.3], [-0.5, 0.6], [0.2, 0.1]])  # 4 links, 3 polyhedra
     H = joint_positions(arm, theta)
     each = [jax.tree.map(lambda x, j=j: x[j], polyhedra) for j in range(3)]
@@ -59,10 +69,9 @@ def test_the_3d_clearance_is_the_smallest_pair_distance_of_a_loop():
 def test_the_3d_clearance_has_the_loops_derivatives_in_the_angles_and_the_obstacles_place():
     # The clearance makes the polyhedra's rows once and its derivative rule takes the polyhedra's
     # tangents (the rows' are left out): both must give what the per-pair signed_distance gives.
-    corners = np.array(list(np.ndindex(2, 2, 2)), float) * 2 - 1
-    boxes = [prepare_polyhedron(np.asarray(c) + 0.4 * corners) for c in ((1.6, 0.6, 1.0), (0.2, 1.5, 0.4))]
+    boxes = [_box((1.6, 0.6, 1.0)), _box((0.2, 1.5, 0.4))]
     polyhedra = pad_polyhedra(boxes)
-    arm = SpatialArm(lengths=jnp.asarray([1.0, 0.9, 0.8]), base=jnp.zeros(3), radius=jnp.asarray(0.05))
+    arm = _arm(1.0, 0.9, 0.8)
     theta = jnp.asarray([[0.3, 0.2], [0.4, -0.3], [-0.5, 0.6]])
     active = jnp.array([True, True])
 
@@ -197,11 +206,10 @@ def test_reduce_pairs_derivatives_are_the_loops_forward_and_reverse_under_vmap()
 def test_the_3d_backward_pass_by_the_fast_kernel_is_the_array_forms_under_vmap():
     # desired_orientations runs its escapes through reduce_pairs and the unrolled kernel; a
     # distance that is escape_terms but not the same object takes the array form, per obstacle.
-    corners = np.array(list(np.ndindex(2, 2, 2)), float) * 2 - 1
-    boxes = [prepare_polyhedron(np.asarray(c) + 0.4 * corners) for c in ((1.8, 0.5, 1.6), (0.6, 1.7, 1.2))]
+    boxes = [_box((1.8, 0.5, 1.6)), _box((0.6, 1.7, 1.2))]
     wedge = prepare_polyhedron(np.array([[1.5, -1, 0.5], [2.5, -1, 0.5], [1.5, -2, 0.5], [1.5, -1, 1.5]]))
     polyhedra, active = pad_polyhedra([*boxes, wedge, wedge]), jnp.array([True, True, True, False])
-    arm = SpatialArm(lengths=jnp.asarray([1.0, 0.9, 0.8, 0.7, 0.6]), base=jnp.zeros(3), radius=jnp.asarray(0.05))
+    arm = _arm(1.0, 0.9, 0.8, 0.7, 0.6)
     rng = np.random.default_rng(4)
     theta = jnp.asarray(rng.normal(scale=0.6, size=(6, 5, 2)))
     safe = jnp.asarray(rng.uniform(0.5, 1.5, size=6))  # a sweep over d_s: batched with the arms
@@ -227,11 +235,8 @@ def test_the_3d_backward_pass_by_the_fast_kernel_is_the_array_forms_under_vmap()
 
 def test_the_3d_clearance_under_vmap_is_a_loop_over_the_arms():
     # The clearance's batched path is reduce_pairs' rule with nothing shared (shared=None).
-    corners = np.array(list(np.ndindex(2, 2, 2)), float) * 2 - 1
-    polyhedra = pad_polyhedra(
-        [prepare_polyhedron(np.asarray(c) + 0.4 * corners) for c in ((1.6, 0.6, 1.0), (0, 1.5, 0.4))]
-    )
-    arm = SpatialArm(lengths=jnp.asarray([1.0, 0.9, 0.8]), base=jnp.zeros(3), radius=jnp.asarray(0.05))
+    polyhedra = pad_polyhedra([_box((1.6, 0.6, 1.0)), _box((0, 1.5, 0.4))])
+    arm = _arm(1.0, 0.9, 0.8)
     theta = jnp.asarray(np.random.default_rng(5).normal(scale=0.8, size=(6, 3, 2)))
     active = jnp.array([True, False])
     got = jax.jit(jax.vmap(lambda t: spatial_obstacles.clearance(arm, t, polyhedra, active)))(theta)
@@ -244,10 +249,9 @@ def test_the_3d_clearance_under_vmap_is_a_loop_over_the_arms():
 def test_the_3d_escapes_with_obstacles_and_a_setting_per_arm_are_the_array_forms():
     # Pair leaves batched (each arm its own obstacles, as compare stacks scenes) and a batched
     # distance_exponent (a shared leaf) through the unrolled kernel's broadcast form.
-    corners = np.array(list(np.ndindex(2, 2, 2)), float) * 2 - 1
-    boxes = [prepare_polyhedron(np.asarray(c) + 0.4 * corners) for c in ((1.8, 0.5, 1.6), (0.6, 1.7, 1.2))]
+    boxes = [_box((1.8, 0.5, 1.6)), _box((0.6, 1.7, 1.2))]
     polyhedra, active = pad_polyhedra(boxes), jnp.array([True, True])
-    arm = SpatialArm(lengths=jnp.asarray([1.0, 0.9, 0.8, 0.7, 0.6]), base=jnp.zeros(3), radius=jnp.asarray(0.05))
+    arm = _arm(1.0, 0.9, 0.8, 0.7, 0.6)
     rng = np.random.default_rng(8)
     theta = jnp.asarray(rng.normal(scale=0.6, size=(5, 5, 2)))
     offsets = jnp.asarray(rng.normal(scale=0.2, size=(5, 2, 3)))
@@ -272,11 +276,8 @@ def test_the_3d_escapes_with_obstacles_and_a_setting_per_arm_are_the_array_forms
 def test_the_3d_clearance_with_obstacles_per_arm_is_a_loop_over_signed_distance():
     # Pair leaves batched, nothing shared; 6 pairs and 4 arms, so a pairs/batch mix-up shows in
     # the shapes. The reference evaluates each pair on its own (no broadcast form).
-    corners = np.array(list(np.ndindex(2, 2, 2)), float) * 2 - 1
-    polyhedra = pad_polyhedra(
-        [prepare_polyhedron(np.asarray(c) + 0.4 * corners) for c in ((1.6, 0.6, 1.0), (0, 1.5, 0.4))]
-    )
-    arm = SpatialArm(lengths=jnp.asarray([1.0, 0.9, 0.8]), base=jnp.zeros(3), radius=jnp.asarray(0.05))
+    polyhedra = pad_polyhedra([_box((1.6, 0.6, 1.0)), _box((0, 1.5, 0.4))])
+    arm = _arm(1.0, 0.9, 0.8)
     rng = np.random.default_rng(9)
     theta = jnp.asarray(rng.normal(scale=0.8, size=(4, 3, 2)))
     offsets = jnp.asarray(rng.normal(scale=0.3, size=(4, 2, 3)))

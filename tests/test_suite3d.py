@@ -9,6 +9,7 @@ from jaxposture import cli, compare, config
 from jaxposture.rollout import rollout
 from jaxposture.scenarios import families as suite
 from jaxposture.scenarios import spatial as config3d
+from jaxposture.scenarios.families import spatial as spatial_families
 from jaxposture.spatial.geometry import pad_polyhedra, translate_polyhedron
 from jaxposture.spatial.geometry import signed_distance as signed_distance3d
 
@@ -45,10 +46,13 @@ def test_scenes_are_valid_by_the_exact_distance(families):
 
 
 def test_scenes_are_reproducible_and_round_trip_through_toml(families, tmp_path):
-    again = suite.make_scene("clutter3d", 7, num_links=LINKS, steps=STEPS)
+    for i, made in enumerate(families["clutter3d"]):  # made in one batch, again one by one
+        again = suite.make_scene("clutter3d", 7 + i, num_links=LINKS, steps=STEPS)
+        np.testing.assert_array_equal(again.initial_angles, made.initial_angles)
+        np.testing.assert_array_equal(again.waypoints, made.waypoints)
+        assert len(again.obstacles) == len(made.obstacles)
+        assert all(np.array_equal(a.vertices, b.vertices) for a, b in zip(again.obstacles, made.obstacles))
     first = families["clutter3d"][0]
-    np.testing.assert_array_equal(again.initial_angles, first.initial_angles)
-    assert all(np.array_equal(a.vertices, b.vertices) for a, b in zip(again.obstacles, first.obstacles))
     assert not np.array_equal(families["clutter3d"][1].initial_angles, first.initial_angles)
     path = tmp_path / "scene.toml"
     path.write_text(config.to_toml(first))
@@ -56,6 +60,43 @@ def test_scenes_are_reproducible_and_round_trip_through_toml(families, tmp_path)
     np.testing.assert_allclose(loaded.initial_angles, first.initial_angles, atol=1e-9)
     np.testing.assert_allclose(loaded.targets(), first.targets(), atol=1e-8)
     assert len(loaded.obstacles) == len(first.obstacles)
+
+
+def _one_arm_tracker(lengths, angles, targets, every=20, max_step=np.radians(2.0)):
+    """The families' tracker for one arm, written as a plain loop over steps and links."""
+    theta, poses = angles.copy(), []
+    for k in range(len(targets) - 1):
+        frame, axes, points = np.eye(3), [], [np.zeros(3)]
+        for length, (a1, a2) in zip(lengths, theta):
+            axes += [frame[:, 2], -np.sin(a1) * frame[:, 0] + np.cos(a1) * frame[:, 1]]
+            frame = frame @ spatial_families._rotation(a1, a2)
+            points.append(points[-1] + length * frame[:, 2])
+        joints = np.stack(points)
+        if k % every == 0:
+            poses.append(joints)
+        J = np.cross(np.stack(axes), np.repeat(joints[-1] - joints[:-1], 2, axis=0)).T
+        step = J.T @ np.linalg.solve(J @ J.T + 1e-6 * np.eye(3), targets[k + 1] - joints[-1])
+        theta = theta + (step * min(1.0, max_step / np.max(np.abs(step)))).reshape(theta.shape)
+    return np.stack(poses)
+
+
+def test_the_batched_tracker_is_the_loop_per_arm():
+    """The tracker that places the obstacles in the way, run for 3 arms at once (make_family)
+    against a loop per arm: the same poses."""
+    rng = np.random.default_rng(3)
+    arms = [spatial_families._arm(rng, LINKS, 20.0) for _ in range(3)]
+    targets = [
+        spatial_families.polyline_targets(
+            spatial_families._path(rng, spatial_families._chain(*a), 20.0, "clutter3d"), 90
+        )
+        for a in arms
+    ]
+    batched = spatial_families._tracker_poses(
+        np.stack([a[0] for a in arms]), np.stack([a[1] for a in arms]), np.stack(targets)
+    )
+    assert batched.shape == (3, 5, LINKS + 1, 3)
+    for (lengths, angles), path, poses in zip(arms, targets, batched):
+        np.testing.assert_allclose(poses, _one_arm_tracker(lengths, angles, path), rtol=0, atol=1e-9)
 
 
 def test_compare_on_a_3d_family_is_what_single_rollouts_give():

@@ -31,7 +31,9 @@ def make_scene(
 
 
 def make_family(family: str, count: int, seed: int = 0, **kwargs) -> list[Scenario]:
-    """``count`` scenes of one family with seeds seed … seed+count-1."""
+    """``count`` scenes of one family with seeds seed … seed+count-1 (the 3-D ones made as one batch)."""
+    if dimension_of(family) == 3:
+        return spatial.make_scenes(family, range(seed, seed + count), **kwargs)
     return [make_scene(family, seed + i, **kwargs) for i in range(count)]
 
 

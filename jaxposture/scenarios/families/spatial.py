@@ -56,34 +56,49 @@ def _arm(rng: np.random.Generator, n: int, reach: float) -> tuple[np.ndarray, np
     return lengths, np.radians(angles)
 
 
+def _rotations(angle1: np.ndarray, angle2: np.ndarray) -> np.ndarray:
+    """(..., 3, 3) rotations of :func:`_rotation`, one per element of the angles' shape."""
+    c1, s1, c2, s2 = np.cos(angle1), np.sin(angle1), np.cos(angle2), np.sin(angle2)
+    zero, one = np.zeros_like(c1), np.ones_like(c1)
+    about_z = np.stack([c1, -s1, zero, s1, c1, zero, zero, zero, one], -1).reshape(c1.shape + (3, 3))
+    about_y = np.stack([c2, zero, s2, zero, one, zero, -s2, zero, c2], -1).reshape(c1.shape + (3, 3))
+    return about_z @ about_y
+
+
 def _tracker_poses(
     lengths: np.ndarray, angles: np.ndarray, targets: np.ndarray, every: int = 20, max_step: float = np.radians(2.0)
 ) -> np.ndarray:
-    """(K, n+1, 3) joints every ``every`` steps of the plain pseudoinverse tracker on ``targets``
-    (closed loop, dead-beat, the step scaled to |Δθ_i| ≤ max_step), without obstacles: where
-    the arm's body goes when nothing steers it. Host-side NumPy, so scenes do not depend on
-    JAX's settings."""
+    """(S, K, n+1, 3) joints every ``every`` steps of the plain pseudoinverse tracker on ``targets``
+    (S, T, 3) for S arms at once (closed loop, dead-beat, the step scaled to |Δθ_i| ≤ max_step),
+    without obstacles: where the arm's body goes when nothing steers it. Host-side NumPy, so
+    scenes do not depend on JAX's settings; batched over the arms since a Python loop per arm took
+    a third of a second a scene."""
     theta = angles.copy()
+    scenes, n = lengths.shape
+    eye = np.broadcast_to(np.eye(3), (scenes, 3, 3))
     poses = []
-    for k in range(len(targets) - 1):
+    for k in range(targets.shape[1] - 1):
         # The frames once per step: before each joint (its world axes, Eq. 15, as
         # spatial.kinematics.joint_axes) and after it (the link's direction, as _chain).
-        frame, axes, points = np.eye(3), [], [np.zeros(3)]
-        for length, (a1, a2) in zip(lengths, theta):
-            c, s = np.cos(a1), np.sin(a1)
-            axes += [frame[:, 2], -s * frame[:, 0] + c * frame[:, 1]]
-            frame = frame @ _rotation(a1, a2)
-            points.append(points[-1] + length * frame[:, 2])
-        joints = np.stack(points)
+        turns = _rotations(theta[..., 0], theta[..., 1])
+        c, s = np.cos(theta[..., 0]), np.sin(theta[..., 0])
+        frame, axes, points = eye, [], [np.zeros((scenes, 3))]
+        for i in range(n):
+            axes += [frame[:, :, 2], -s[:, i, None] * frame[:, :, 0] + c[:, i, None] * frame[:, :, 1]]
+            frame = frame @ turns[:, i]
+            points.append(points[-1] + lengths[:, i, None] * frame[:, :, 2])
+        joints = np.stack(points, 1)
         if k % every == 0:
             poses.append(joints)
-        lever = np.repeat(joints[-1] - joints[:-1], 2, axis=0)  # each joint's two axes share a lever
-        J = np.ascontiguousarray(np.cross(np.stack(axes), lever).T)  # C order, as before: the same rounding in J Jᵀ
-        motion = targets[k + 1] - joints[-1]
-        step = J.T @ np.linalg.solve(J @ J.T + 1e-6 * np.eye(3), motion)
-        step *= min(1.0, max_step / max(np.max(np.abs(step)), 1e-300))
+        lever = np.repeat(joints[:, -1:] - joints[:, :-1], 2, axis=1)  # each joint's two axes share a lever
+        J = np.ascontiguousarray(np.swapaxes(np.cross(np.stack(axes, 1), lever), 1, 2))  # (S, 3, 2n)
+        motion = targets[:, k + 1] - joints[:, -1]
+        step = (np.swapaxes(J, 1, 2) @ np.linalg.solve(J @ np.swapaxes(J, 1, 2) + 1e-6 * np.eye(3), motion[..., None]))[
+            ..., 0
+        ]
+        step *= np.minimum(1.0, max_step / np.maximum(np.max(np.abs(step), axis=1), 1e-300))[:, None]
         theta = theta + step.reshape(theta.shape)
-    return np.stack(poses)
+    return np.stack(poses, 1)
 
 
 def _unit(v: np.ndarray) -> np.ndarray:
@@ -136,17 +151,46 @@ def make_scene(
     safe_distance: float = 0.7,
 ) -> Scenario:
     """One valid random 3-D scene of ``family`` (see :data:`FAMILIES`), reproducible from ``seed``."""
+    return make_scenes(family, [seed], num_links, num_obstacles, reach, steps, safe_distance)[0]
+
+
+def make_scenes(
+    family: str,
+    seeds,
+    num_links: int = 10,
+    num_obstacles: int = 8,
+    reach: float = 20.0,
+    steps: int = 400,
+    safe_distance: float = 0.7,
+) -> list[Scenario]:
+    """The scenes of :func:`make_scene` for each of ``seeds``, their trackers run as one batch."""
     if family not in FAMILIES:
         raise ValueError(f"unknown family {family!r} (valid: {', '.join(FAMILIES)})")
-    rng = np.random.default_rng([100 + FAMILIES.index(family), num_links, seed])
-    lengths, angles = _arm(rng, num_links, reach)
-    joints = _chain(lengths, angles)
-    waypoints = _path(rng, joints, reach, family)
+    starts = []
+    for seed in seeds:
+        rng = np.random.default_rng([100 + FAMILIES.index(family), num_links, seed])
+        lengths, angles = _arm(rng, num_links, reach)
+        joints = _chain(lengths, angles)
+        waypoints = _path(rng, joints, reach, family)
+        starts.append((seed, rng, lengths, angles, joints, waypoints, polyline_targets(waypoints, steps)))
+    if not starts:
+        return []
+    poses = _tracker_poses(*(np.stack([start[i] for start in starts]) for i in (2, 3, 6)))
+    return [
+        _place_obstacles(
+            family, seed, rng, lengths, angles, joints, waypoints, swept, num_obstacles, steps, safe_distance
+        )
+        for (seed, rng, lengths, angles, joints, waypoints, _), swept in zip(starts, poses[:, poses.shape[1] // 4 :])
+    ]  # each swept from a quarter of the episode on
+
+
+def _place_obstacles(
+    family, seed, rng, lengths, angles, joints, waypoints, swept, num_obstacles, steps, safe_distance
+) -> Scenario:
+    """The scene: obstacles drawn from ``rng`` round the arm's body at the start and along ``swept``."""
+    num_links = len(lengths)
     dt = 0.01
     duration = steps * dt
-    targets = polyline_targets(waypoints, steps)
-    poses = _tracker_poses(lengths, angles, targets)
-    swept = poses[len(poses) // 4 :]  # from a quarter of the episode on
     obstacles: list[tuple[np.ndarray, np.ndarray, np.ndarray, float]] = []  # points, velocity, centre, radius
     tries = 0
     while len(obstacles) < num_obstacles and tries < 400:

@@ -77,15 +77,15 @@ def _pair_major(term: Callable, reduce: Callable) -> Callable:
         return reduce(jax.vmap(term, in_axes=(None, 0))(shared, pairs))
 
     @jax.jit  # traced once per shape, then reused by every program that runs it (JAX's cache)
-    def broadcast(shared, pairs):
-        return reduce(term(shared, pairs))
+    def terms(shared, pairs):
+        return term(shared, pairs)
 
     @jax.jit
-    def broadcast_lanes(shared, pairs):  # pairs' leaves (features..., N, B), seen as (N, B, features...)
-        return reduce(term(shared, jax.tree.map(lambda t: Lanes(t) if t.ndim > 2 else t, pairs)))
+    def terms_lanes(shared, pairs):  # pairs' leaves (features..., N, B), seen as (N, B, features...)
+        return term(shared, jax.tree.map(lambda t: Lanes(t) if t.ndim > 2 else t, pairs))
 
     def at_once(shared, pairs):  # the same values, term broadcast over the pairs' leading axis
-        return broadcast(jax.tree.map(lambda x: jnp.asarray(x)[None], shared), pairs)
+        return reduce(terms(jax.tree.map(lambda x: jnp.asarray(x)[None], shared), pairs))
 
     batched = jax.custom_batching.custom_vmap(at_once)
 
@@ -94,16 +94,18 @@ def _pair_major(term: Callable, reduce: Callable) -> Callable:
         shared_b, pairs_b = in_batched
         # Pairs (N, B, ...), shared (1, B, ...); size 1 where not batched. The same ranks
         # throughout, so that term broadcasts with no rank promotion.
-        element = lambda x, b: x[0] if b else x  # noqa: E731
-        one = jax.tree.map(element, shared, shared_b), jax.tree.map(element, pairs, pairs_b)
-        want = [x.shape for x in jax.tree.leaves(jax.eval_shape(at_once, *one))]
         lift = lambda x, b: jnp.asarray(x)[None] if b else jnp.asarray(x)[None, None]  # noqa: E731
         shared = jax.tree.map(lift, shared, shared_b)
         if any(jax.tree.leaves(pairs_b)):  # obstacles per arm: each feature a contiguous (N, B)
-            out = broadcast_lanes(shared, jax.tree.map(_feature_major, pairs, pairs_b))
+            values = terms_lanes(shared, jax.tree.map(_feature_major, pairs, pairs_b))
         else:
             pairs = jax.tree.map(lambda x, b: jnp.moveaxis(x, 0, 1) if b else jnp.asarray(x)[:, None], pairs, pairs_b)
-            out = broadcast(shared, pairs)
+            values = terms(shared, pairs)
+        # One element's output: reduce over the pairs alone (from the shapes: tracing the
+        # primal again here was a third of a 3-D program's trace).
+        one = jax.tree.map(lambda v: jax.ShapeDtypeStruct(v.shape[:1] + v.shape[2:], v.dtype), values)
+        want = [x.shape for x in jax.tree.leaves(jax.eval_shape(reduce, one))]
+        out = reduce(values)
         for x, shape in zip(jax.tree.leaves(out), want):
             if x.ndim != len(shape) + 1 or x.shape[0] not in (1, axis_size) or x.shape[1:] != shape:
                 raise ValueError(

@@ -12,6 +12,9 @@ runtime checks that its arrays do not overlap: a kernel reading hundreds of arra
 at a time. :func:`vectorize_wide_kernels` raises that limit, through ``XLA_FLAGS`` (an LLVM option
 is global to the process, so no ``compiler_options`` can carry it); the command line calls it.
 
+The command line also keeps what it compiles on disk (:func:`use_compilation_cache`, JAX's own
+persistent cache), so running the same program again loads it instead of compiling it.
+
 Set ``JAXPOSTURE_XLA_EMITTERS=default`` to keep XLA's defaults in the package too (both). Where the
 installed XLA does not know the emitter option (an older or a future release), it is not passed.
 The LLVM option is not probed (a fresh interpreter costs ~2 s per command; the suite probes it):
@@ -55,6 +58,35 @@ def vectorize_wide_kernels() -> bool:
         return False
     os.environ["XLA_FLAGS"] = f"{flags} {LLVM_FLAG}".strip()
     return True
+
+
+CACHE_ENV = "JAXPOSTURE_COMPILATION_CACHE"
+
+
+def use_compilation_cache() -> str | None:
+    """Keep compiled programs in a folder, so that a later process running the same program (same
+    shapes, code, options and JAX) loads it instead of compiling it: JAX's persistent cache.
+    Call it before the first compile. Returns the folder, or None where it is off.
+
+    The folder: yours where JAX already has one (``JAX_COMPILATION_CACHE_DIR``); else
+    ``JAXPOSTURE_COMPILATION_CACHE`` (``off`` for none); else ``jaxposture/xla`` in
+    ``XDG_CACHE_HOME`` (``~/.cache``). Its size is not limited (JAX's limit needs ``filelock``, not
+    a dependency): delete the folder to empty it."""
+    if jax.config.jax_compilation_cache_dir:
+        return jax.config.jax_compilation_cache_dir
+    choice = os.environ.get(CACHE_ENV, "")
+    if choice == "off":
+        return None
+    home = os.environ.get("XDG_CACHE_HOME") or os.path.join(os.path.expanduser("~"), ".cache")
+    folder = choice or os.path.join(home, "jaxposture", "xla")
+    try:
+        os.makedirs(folder, exist_ok=True)
+    except OSError as error:
+        if choice:  # asked for: say so; the default folder unusable (a read-only home): no cache
+            raise ValueError(f"{CACHE_ENV}: cannot use {choice!r} as a folder ({error.strerror})") from None
+        return None
+    jax.config.update("jax_compilation_cache_dir", folder)
+    return folder
 
 
 def compiler_options() -> dict[str, Any] | None:

@@ -47,12 +47,15 @@ def compare(
     progress: Callable[[str], None] = lambda message: None,
     safety: tuple[str, ...] = ("none",),
     tick: Callable[[int, int], None] | None = None,
+    keep: Callable[[str, str, np.ndarray, Summary, Trajectory], None] | None = None,
 ) -> tuple[list[dict], dict[str, dict[str, np.ndarray]]]:
     """Every method on ``scenes`` suite scenes per family, each with its own default gains.
 
     ``methods`` None runs every registered method that has a z function for the families' arms;
     each runs once per entry of ``safety`` (``jaxposture.methods.SAFETY``), its rows named after
-    it (``posture``, ``posture+damper``). ``tick(done, total)`` is called after each of these runs.
+    it (``posture``, ``posture+damper``). ``tick(done, total)`` is called after each of these runs,
+    and ``keep(family, method, success, summary, trajectory)`` with its per-scene results (leading
+    axis the scenes), to keep what it wants of them (the CLI's figures of a lost scene).
 
     Returns:
       rows: one dict per (family, method): success (collision-free and max tracking error ≤ 1e-3
@@ -80,6 +83,8 @@ def compare(
             free = np.asarray(summary.first_contact_step) < 0
             ok = free & (np.asarray(summary.max_tracking_error) <= 1e-3 * reach)
             success[family][method] = ok
+            if keep is not None:
+                keep(family, method, ok, summary, trajectory)
             rows.append(
                 {
                     "family": family,

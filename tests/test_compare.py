@@ -75,6 +75,44 @@ def test_defeats_finds_a_scene_the_other_method_wins():
     assert found["corridor"] is None
 
 
+def test_keep_gets_each_scenes_episode_as_single_rollouts_give_it():
+    kept = {}
+    compare.compare(
+        ("clutter",), SCENES, LINKS, STEPS, ("posture",), keep=lambda *run: kept.setdefault(run[:2], run[2:])
+    )
+    ((ok, summary, trajectory),) = kept.values()
+    assert list(kept) == [("clutter", "posture")] and ok.shape == (SCENES,)
+    for i, s in enumerate(suite.make_family("clutter", SCENES, seed=compare.SEED, num_links=LINKS, steps=STEPS)):
+        scenario = s.with_controller(method="posture")
+        one, single = _run(config.build_scene(scenario), config.build_params(scenario), method="posture")
+        np.testing.assert_allclose(trajectory.joints[i], single.joints, rtol=0, atol=1e-6)
+        assert int(summary.first_contact_step[i]) == int(one.first_contact_step)
+
+
+def test_the_cli_keeps_only_the_lost_scenes_episodes():
+    from jaxposture.cli.compare import _Losses
+
+    runs = lambda k: (np.full((3, 4, 2), k), np.array([-1, 5, -1]) + k, np.array([0.1, 0.2, 0.3]) * k)  # noqa: E731
+    keep, summary = _Losses(), lambda r: type("S", (), {"first_contact_step": r[1], "max_tracking_error": r[2]})()
+    trajectory = lambda r: type("T", (), {"joints": r[0]})()  # noqa: E731
+    for family, method, ok, k in (
+        ("clutter", "posture", [True, False, False], 1),
+        ("clutter", "pseudoinverse", [False, True, True], 2),
+        ("clutter", "posture+damper", [True, True, True], 3),  # behind the filter: not a method of its own
+        ("corridor", "posture", [True, True, True], 4),
+        ("corridor", "pseudoinverse", [False, True, True], 5),
+    ):
+        keep(family, method, np.array(ok), summary(runs(k)), trajectory(runs(k)))
+    assert set(keep.runs) == {"corridor"}  # the first family reduced to its lost scene when the next began
+    keep.finish()
+    assert keep.runs == {} and set(keep.kept) == {"clutter"}  # posture loses no corridor scene
+    assert set(keep.kept["clutter"]) == {"posture", "pseudoinverse"}
+    for method, k in (("posture", 1), ("pseudoinverse", 2)):  # scene 1, the first posture loses
+        joints, first, error = keep.kept["clutter"][method]
+        np.testing.assert_array_equal(joints, np.full((4, 2), k))
+        assert first == 5 + k and error == pytest.approx(0.2 * k)
+
+
 def test_markdown_has_a_line_per_row(measured):
     rows, _ = measured
     table = compare.markdown(rows).strip().splitlines()

@@ -6,15 +6,43 @@ import argparse
 import json
 from pathlib import Path
 
-from .. import compare, methods
-from ..episode import simulate
+import numpy as np
+
+from .. import compare, methods, scenarios
 from ..scenarios import ConfigError
 from ..scenarios import families as suite
 from .files import write_atomically
 from .progress import Bar, add_quiet
 
 
-def _defeat_figures(folder: Path, lost: dict, seed: int, links: int, steps: int) -> None:
+class _Losses:
+    """For ``compare``'s ``keep``: of each family, the joints and verdicts of every method on the
+    scene where posture loses (:func:`jaxposture.compare.defeats`), so that its figures draw the
+    table's own episodes, not a rerun (compiling one program per scene shape took minutes in 3-D)."""
+
+    def __init__(self):
+        self.ok, self.runs, self.kept = {}, {}, {}
+
+    def __call__(self, family, method, ok, summary, trajectory) -> None:
+        if method not in methods.METHODS:  # a method behind a safety filter: not drawn
+            return
+        if self.runs and family not in self.runs:
+            self.finish()
+        self.ok.setdefault(family, {})[method] = ok
+        record = (trajectory.joints, summary.first_contact_step, summary.max_tracking_error)
+        self.runs.setdefault(family, {})[method] = record
+
+    def finish(self) -> None:
+        """Keep the lost scene of the families run so far; drop the rest of their episodes."""
+        for family, runs in self.runs.items():
+            case = compare.defeats({family: self.ok[family]})[family] if "posture" in runs else None
+            if case is not None:
+                index, winner = case
+                self.kept[family] = {m: tuple(np.asarray(x[index]) for x in runs[m]) for m in ("posture", winner)}
+        self.runs = {}
+
+
+def _defeat_figures(folder: Path, lost: dict, kept: dict, seed: int, links: int, steps: int) -> None:
     """For each family, one scene where posture loses, drawn under it and the winner."""
     from .. import plotting
 
@@ -23,19 +51,25 @@ def _defeat_figures(folder: Path, lost: dict, seed: int, links: int, steps: int)
             continue
         index, winner = case
         scenario = suite.make_scene(family, seed + index, num_links=links, steps=steps)
+        scene = scenarios.build_scene(scenario)
+        moved = (
+            np.arange(steps + 1)[:, None, None, None]
+            * scenario.dt
+            * np.asarray(scene.obstacles.velocity)[None, :, None]
+        )
+        obstacles = (np.asarray(scene.obstacles.vertices)[None] + moved).astype(np.float32)
         for method in ("posture", winner):
-            result = simulate(scenario.with_controller(method=method))
-            m, a = result.metrics, result.arrays
-            verdict = "collision-free" if m["collision_free"] else f"contact at step {m['first_contact_step']}"
-            title = f"{scenario.name}, {method}: {verdict}, max tracking error {m['max_tracking_error']:.1e}"
+            joints, first, error = kept[family][method]
+            verdict = "collision-free" if first < 0 else f"contact at step {first}"
+            title = f"{scenario.name}, {method}: {verdict}, max tracking error {error:.1e}"
             plotting.plot_snapshots(
                 folder / f"defeat_{family}_{method}.png",
-                a["joints"],
-                a["obstacles"],
-                a["active"],
-                a["target"],
+                joints,
+                obstacles,
+                np.asarray(scene.obstacles.active),
+                np.asarray(scene.targets),
                 title=title,
-                link_radius=m["link_radius"] or None,
+                link_radius=scenario.link_radius or None,
             )
 
 
@@ -52,11 +86,13 @@ def command(args: argparse.Namespace) -> int:
     if args.scenes < 1 or args.steps < 1 or args.links < 3:
         raise ConfigError("--scenes and --steps must be ≥ 1 and --links ≥ 3")
     safety = ("none", *dict.fromkeys(f for f in args.safety or () if f != "none"))
+    losses = _Losses()
     with Bar(None, "compare", "run", args.quiet) as bar:
         rows, success = compare.compare(
             families, args.scenes, args.links, args.steps, chosen, seed=seed, progress=bar.say, safety=safety,
-            tick=bar.update_to,
+            tick=bar.update_to, keep=None if args.no_figures else losses,
         )  # fmt: skip
+    losses.finish()
     table = compare.markdown(rows)
     out = Path(args.out) if args.out else Path("runs") / "compare"
     plain = {family: {m: ok for m, ok in by.items() if m in methods.METHODS} for family, by in success.items()}
@@ -75,7 +111,7 @@ def command(args: argparse.Namespace) -> int:
             title=f"{args.scenes} held-out scenes per family, {args.links} links, "
             f"{args.steps} steps: success and clearance by method",
         )
-        _defeat_figures(folder, lost, seed, args.links, args.steps)
+        _defeat_figures(folder, lost, losses.kept, seed, args.links, args.steps)
 
     write_atomically(out, write)
     print(table, end="")

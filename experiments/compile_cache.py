@@ -51,7 +51,7 @@ def main() -> None:
                 )  # fmt: skip
                 walls.append(time.perf_counter() - start)
                 if done.returncode != 0:
-                    sys.exit(f"{name} ({attempt}) failed: {done.stderr.strip().splitlines()[-1]}")
+                    sys.exit(f"{name} ({attempt}) failed with exit code {done.returncode}:\n{done.stderr}")
             print(
                 f"{name:52s} {walls[0]:7.1f} {walls[1]:7.1f} {walls[1] / walls[0]:6.2f} {_size(cache) / 1e6:9.1f}",
                 flush=True,

@@ -62,7 +62,8 @@ def compare(
         of the arm's length), collision-free rate, mean of the per-scene minimum clearance, RMS
         tracking error over all steps and scenes, median of the per-scene maximum tracking
         error, mean joint speed (of the fastest joint, over steps and scenes) [rad/s], compile
-        seconds and run microseconds per arm-step (compile excluded).
+        seconds (trace included; a load where a compilation cache holds the program) and run
+        microseconds per arm-step (compile excluded).
       success: per family and method, the (scenes,) bool success of each scene, for finding the
         scenes where one method beats another.
     """

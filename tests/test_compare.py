@@ -9,6 +9,7 @@ import pytest
 from jaxposture import cli, compare, config
 from jaxposture.rollout import rollout
 from jaxposture.scenarios import families as suite
+from jaxposture.scenarios.spatial import joint_positions
 
 _run = jax.jit(rollout, static_argnames=("method",))
 
@@ -111,6 +112,20 @@ def test_the_cli_keeps_only_the_lost_scenes_episodes():
         joints, first, error = keep.kept["clutter"][method]
         np.testing.assert_array_equal(joints, np.full((4, 2), k))
         assert first == 5 + k and error == pytest.approx(0.2 * k)
+
+
+def test_the_lost_scenes_figures_are_drawn_from_the_kept_episodes(tmp_path):
+    from jaxposture.cli.compare import _defeat_figures
+
+    scenario = suite.make_scene("crossing3d", compare.SEED + 2, num_links=LINKS, steps=STEPS)  # moving polyhedra
+    start = joint_positions(scenario.lengths, scenario.base, scenario.initial_angles)
+    joints = np.broadcast_to(start, (STEPS + 1, LINKS + 1, 3))
+    kept = {"crossing3d": {"posture": (joints, np.int32(12), np.float32(3e-3)), "pseudoinverse": (joints, -1, 1e-5)}}
+    _defeat_figures(tmp_path, {"crossing3d": (2, "pseudoinverse"), "clutter3d": None}, kept, compare.SEED, LINKS, STEPS)
+    assert sorted(p.name for p in tmp_path.iterdir()) == [
+        "defeat_crossing3d_posture.png",
+        "defeat_crossing3d_pseudoinverse.png",
+    ]
 
 
 def test_markdown_has_a_line_per_row(measured):

@@ -140,53 +140,60 @@ def test_wide_kernels_are_vectorised_where_asked_and_yours_are_kept(tmp_path):
 
 
 CACHED = r"""
-import json, sys
+import json, os, sys
 import jax, jax.numpy as jnp
 from jaxposture import cli
 from jaxposture.core import compiling
 events = []
 jax.monitoring.register_event_listener(lambda event, **_: events.append(event))
-cli._start_jax(cache=sys.argv[1] == "cache")
+cli._settings(sys.argv[1])
+cli._start_jax()
 x = compiling.jit(lambda x: jnp.sin(x) * 2.0 + jnp.cos(x))(jnp.ones(7))
+folder = jax.config.jax_compilation_cache_dir if jax.config.jax_enable_compilation_cache else None
 hits = events.count("/jax/compilation_cache/cache_hits")
-print(json.dumps({"folder": jax.config.jax_compilation_cache_dir, "hits": hits, "x": float(x[0])}))
+print(json.dumps({"folder": folder, "hits": hits, "x": float(x[0])}))
 """
 
 
-def test_the_command_line_keeps_what_it_compiles_and_loads_it_next_time(tmp_path):
-    """JAX's persistent cache: in the folder asked for (a second process loads the program), in
-    the user's own folder where JAX has one, nowhere when off or for bench, by default in
-    XDG_CACHE_HOME. Fresh processes: the cache is set before the first compile."""
-    env = {k: v for k, v in os.environ.items() if k != "JAX_COMPILATION_CACHE_DIR"}  # the suite's own
-    env.update(JAX_PERSISTENT_CACHE_MIN_COMPILE_TIME_SECS="0", XDG_CACHE_HOME=str(tmp_path / "xdg"))
+def test_the_command_line_keeps_what_it_compiles_where_asked_and_loads_it_next_time(tmp_path):
+    """JAX's persistent cache: in a subfolder per host CPU of the folder asked for (a second
+    process loads the program), in the user's own folder where JAX has one, nowhere unasked or
+    for bench; a folder that cannot be made refused in one line. Fresh processes: the cache is set
+    before the first compile."""
+    home = tmp_path / "home"
+    env = {k: v for k, v in os.environ.items() if k not in ("JAX_COMPILATION_CACHE_DIR", compiling.CACHE_ENV)}
+    env.update(JAX_PERSISTENT_CACHE_MIN_COMPILE_TIME_SECS="0", HOME=str(home), XDG_CACHE_HOME=str(home / ".cache"))
 
-    def run(*, cache="cache", **extra):
+    def run(command="run", **extra):
         out = subprocess.run(
-            [sys.executable, "-c", CACHED, cache], env={**env, **extra}, capture_output=True, text=True, timeout=300
+            [sys.executable, "-c", CACHED, command], env={**env, **extra}, capture_output=True, text=True, timeout=300
         )
         assert out.returncode == 0, out.stderr
         return __import__("json").loads(out.stdout.strip().splitlines()[-1])
 
-    asked = str(tmp_path / "asked")
-    first, second = run(JAXPOSTURE_COMPILATION_CACHE=asked), run(JAXPOSTURE_COMPILATION_CACHE=asked)
-    assert first["folder"] == asked and first["hits"] == 0
-    assert os.listdir(asked) and second["hits"] >= 1 and second["x"] == first["x"]
-    mine = str(tmp_path / "mine")
-    assert run(JAXPOSTURE_COMPILATION_CACHE=asked, JAX_COMPILATION_CACHE_DIR=mine)["folder"] == mine
+    asked = tmp_path / "asked"
+    first, second = run(JAXPOSTURE_COMPILATION_CACHE=str(asked)), run(JAXPOSTURE_COMPILATION_CACHE=str(asked))
+    (host,) = os.listdir(asked)
+    assert host.startswith("host-") and first["folder"] == str(asked / host) and first["hits"] == 0
+    assert os.listdir(asked / host) and second["hits"] >= 1 and second["x"] == first["x"]
+    mine = tmp_path / "mine"
+    assert run(JAXPOSTURE_COMPILATION_CACHE=str(asked), JAX_COMPILATION_CACHE_DIR=str(mine))["folder"] == str(mine)
     assert os.listdir(mine)
-    assert run(JAXPOSTURE_COMPILATION_CACHE="off")["folder"] is None
-    assert run(cache="bench")["folder"] is None
-    assert not (tmp_path / "xdg").exists()  # neither wrote to the default
-    assert run()["folder"] == str(tmp_path / "xdg" / "jaxposture" / "xla")
-    assert os.listdir(tmp_path / "xdg" / "jaxposture" / "xla")
+    theirs = tmp_path / "theirs"
+    assert (
+        run("bench", JAXPOSTURE_COMPILATION_CACHE=str(asked), JAX_COMPILATION_CACHE_DIR=str(theirs))["folder"] is None
+    )
+    assert not theirs.exists() or not os.listdir(theirs)  # bench compiles afresh, even with a cache of yours
+    assert run()["folder"] is None and not home.exists()  # unasked: nothing kept, nothing written
+    assert run(JAXPOSTURE_COMPILATION_CACHE="~/xla")["folder"].startswith(str(home / "xla" / "host-"))
     (tmp_path / "a-file").write_text("")  # a folder that cannot be made: one line, no work done
     out = subprocess.run(
         [sys.executable, "-m", "jaxposture.cli", "run", "--no-figures", "--out", str(tmp_path / "run")],
-        env={**env, "JAXPOSTURE_COMPILATION_CACHE": str(tmp_path / "a-file" / "xla")},
+        env={**env, compiling.CACHE_ENV: str(tmp_path / "a-file" / "xla")},
         capture_output=True,
         text=True,
         timeout=300,
     )
     assert out.returncode == 2 and out.stderr.count("\n") == 1, out.stderr
-    assert "JAXPOSTURE_COMPILATION_CACHE" in out.stderr and "a-file" in out.stderr
+    assert compiling.CACHE_ENV in out.stderr and "a-file" in out.stderr
     assert not (tmp_path / "run").exists()

@@ -46,12 +46,16 @@ def test_scenes_are_valid_by_the_exact_distance(families):
 
 
 def test_scenes_are_reproducible_and_round_trip_through_toml(families, tmp_path):
-    for i, made in enumerate(families["clutter3d"]):  # made in one batch, again one by one
-        again = suite.make_scene("clutter3d", 7 + i, num_links=LINKS, steps=STEPS)
-        np.testing.assert_array_equal(again.initial_angles, made.initial_angles)
-        np.testing.assert_array_equal(again.waypoints, made.waypoints)
-        assert len(again.obstacles) == len(made.obstacles)
-        assert all(np.array_equal(a.vertices, b.vertices) for a, b in zip(again.obstacles, made.obstacles))
+    for family in ("clutter3d", "crossing3d"):  # made in one batch, again one by one (crossing3d: moving)
+        for i, made in enumerate(families[family]):
+            again = suite.make_scene(family, 7 + i, num_links=LINKS, steps=STEPS)
+            assert again.name == made.name
+            np.testing.assert_array_equal(again.initial_angles, made.initial_angles)
+            np.testing.assert_array_equal(again.waypoints, made.waypoints)
+            assert len(again.obstacles) == len(made.obstacles)
+            for a, b in zip(again.obstacles, made.obstacles):
+                np.testing.assert_array_equal(a.vertices, b.vertices)
+                np.testing.assert_array_equal(a.velocity, b.velocity)
     first = families["clutter3d"][0]
     assert not np.array_equal(families["clutter3d"][1].initial_angles, first.initial_angles)
     path = tmp_path / "scene.toml"
@@ -63,26 +67,32 @@ def test_scenes_are_reproducible_and_round_trip_through_toml(families, tmp_path)
 
 
 def _one_arm_tracker(lengths, angles, targets, every=20, max_step=np.radians(2.0)):
-    """The families' tracker for one arm, written as a plain loop over steps and links."""
-    theta, poses = angles.copy(), []
+    """The families' tracker as it was before it was batched (0.2.x), for one arm: a loop over
+    steps and links."""
+    theta = angles.copy()
+    poses = []
     for k in range(len(targets) - 1):
         frame, axes, points = np.eye(3), [], [np.zeros(3)]
         for length, (a1, a2) in zip(lengths, theta):
-            axes += [frame[:, 2], -np.sin(a1) * frame[:, 0] + np.cos(a1) * frame[:, 1]]
+            c, s = np.cos(a1), np.sin(a1)
+            axes += [frame[:, 2], -s * frame[:, 0] + c * frame[:, 1]]
             frame = frame @ spatial_families._rotation(a1, a2)
             points.append(points[-1] + length * frame[:, 2])
         joints = np.stack(points)
         if k % every == 0:
             poses.append(joints)
-        J = np.cross(np.stack(axes), np.repeat(joints[-1] - joints[:-1], 2, axis=0)).T
-        step = J.T @ np.linalg.solve(J @ J.T + 1e-6 * np.eye(3), targets[k + 1] - joints[-1])
-        theta = theta + (step * min(1.0, max_step / np.max(np.abs(step)))).reshape(theta.shape)
+        lever = np.repeat(joints[-1] - joints[:-1], 2, axis=0)
+        J = np.ascontiguousarray(np.cross(np.stack(axes), lever).T)
+        motion = targets[k + 1] - joints[-1]
+        step = J.T @ np.linalg.solve(J @ J.T + 1e-6 * np.eye(3), motion)
+        step *= min(1.0, max_step / max(np.max(np.abs(step)), 1e-300))
+        theta = theta + step.reshape(theta.shape)
     return np.stack(poses)
 
 
 def test_the_batched_tracker_is_the_loop_per_arm():
     """The tracker that places the obstacles in the way, run for 3 arms at once (make_family)
-    against a loop per arm: the same poses."""
+    against the loop per arm it replaced: the same poses, to the bit (so the same scenes)."""
     rng = np.random.default_rng(3)
     arms = [spatial_families._arm(rng, LINKS, 20.0) for _ in range(3)]
     targets = [
@@ -96,7 +106,7 @@ def test_the_batched_tracker_is_the_loop_per_arm():
     )
     assert batched.shape == (3, 5, LINKS + 1, 3)
     for (lengths, angles), path, poses in zip(arms, targets, batched):
-        np.testing.assert_allclose(poses, _one_arm_tracker(lengths, angles, path), rtol=0, atol=1e-9)
+        np.testing.assert_array_equal(poses, _one_arm_tracker(lengths, angles, path))
 
 
 def test_compare_on_a_3d_family_is_what_single_rollouts_give():

@@ -17,20 +17,30 @@ scene) and writes its results into a folder under runs/; `jaxposture view` shows
 browser. `jaxposture COMMAND --help` says more."""
 
 
-def _start_jax(cache: bool = True) -> None:
+def _start_jax() -> None:
     """Before JAX's CPU client exists (it reads these only then): synchronous dispatch, so an
     on-line control step costs ~30 µs instead of ~100 µs of dispatch, a CPU device per core
     (batches are sharded over the cores, :func:`jaxposture.batch.cpu_device_per_core`), and LLVM
-    free to vectorise the wide kernels (:func:`jaxposture.core.compiling.vectorize_wide_kernels`).
-    With ``cache``, compiled programs are kept on disk for the next run
-    (:func:`jaxposture.core.compiling.use_compilation_cache`)."""
+    free to vectorise the wide kernels (:func:`jaxposture.core.compiling.vectorize_wide_kernels`)."""
     import jax
 
     compiling.vectorize_wide_kernels()
-    if cache:
-        compiling.use_compilation_cache()
     jax.config.update("jax_cpu_enable_async_dispatch", False)
     cpu_device_per_core()
+
+
+def _settings(command: str) -> None:
+    """Before any work: refuse a bad ``JAXPOSTURE_XLA_EMITTERS`` or ``JAXPOSTURE_COMPILATION_CACHE``
+    (ValueError), and keep compiled programs where asked
+    (:func:`jaxposture.core.compiling.use_compilation_cache`); ``bench`` measures the compile, so it
+    compiles afresh even where JAX has a cache of its own."""
+    import jax
+
+    compiling.use_default_emitters()
+    if command == "bench":
+        jax.config.update("jax_enable_compilation_cache", False)
+    else:
+        compiling.use_compilation_cache()
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -45,12 +55,12 @@ def build_parser() -> argparse.ArgumentParser:
 
 def main(argv: list[str] | None = None) -> int:
     args = build_parser().parse_args(argv)
-    try:  # a bad JAXPOSTURE_XLA_EMITTERS or JAXPOSTURE_COMPILATION_CACHE is refused before any work
-        compiling.use_default_emitters()
-        _start_jax(cache=args.command != "bench")  # bench measures the compile, so compiles afresh
+    try:
+        _settings(args.command)
     except ValueError as error:
         print(f"jaxposture: error: {error}", file=sys.stderr)
         return 2
+    _start_jax()
     try:
         return args.func(args)
     except ConfigError as error:

@@ -16,9 +16,10 @@ from .progress import Bar, add_quiet
 
 
 class _Losses:
-    """For ``compare``'s ``keep``: of each family, the joints and verdicts of every method on the
-    scene where posture loses (:func:`jaxposture.compare.defeats`), so that its figures draw the
-    table's own episodes, not a rerun (compiling one program per scene shape took minutes in 3-D)."""
+    """For ``compare``'s ``keep``: of each family, the joints and verdicts of posture and of the
+    winner on the scene where posture loses (:func:`jaxposture.compare.defeats`), so that its
+    figures draw the table's own episodes, not a rerun (one compile per scene shape: minutes in 3-D).
+    A family's runs are held until the next family begins, then reduced to that scene."""
 
     def __init__(self):
         self.ok, self.runs, self.kept = {}, {}, {}

@@ -12,8 +12,9 @@ runtime checks that its arrays do not overlap: a kernel reading hundreds of arra
 at a time. :func:`vectorize_wide_kernels` raises that limit, through ``XLA_FLAGS`` (an LLVM option
 is global to the process, so no ``compiler_options`` can carry it); the command line calls it.
 
-The command line also keeps what it compiles on disk (:func:`use_compilation_cache`, JAX's own
-persistent cache), so running the same program again loads it instead of compiling it.
+Where asked (``JAXPOSTURE_COMPILATION_CACHE``), the command line keeps what it compiles on disk
+(:func:`use_compilation_cache`, JAX's own persistent cache), so that running the same program again
+loads it instead of compiling it.
 
 Set ``JAXPOSTURE_XLA_EMITTERS=default`` to keep XLA's defaults in the package too (both). Where the
 installed XLA does not know the emitter option (an older or a future release), it is not passed.
@@ -24,7 +25,9 @@ an LLVM that did not know it would stop the process at its first compile, naming
 from __future__ import annotations
 
 import functools
+import hashlib
 import os
+import platform
 from typing import Any, Callable
 
 import jax
@@ -64,29 +67,44 @@ CACHE_ENV = "JAXPOSTURE_COMPILATION_CACHE"
 
 
 def use_compilation_cache() -> str | None:
-    """Keep compiled programs in a folder, so that a later process running the same program (same
-    shapes, code, options and JAX) loads it instead of compiling it: JAX's persistent cache.
-    Call it before the first compile. Returns the folder, or None where it is off.
+    """Where ``JAXPOSTURE_COMPILATION_CACHE`` names a folder, keep compiled programs in it (JAX's
+    persistent cache), so that a later process running the same program (same code, shapes,
+    options and JAX) loads it instead of compiling it. Call it before the first compile. Returns
+    the folder in use, or None.
 
-    The folder: yours where JAX already has one (``JAX_COMPILATION_CACHE_DIR``); else
-    ``JAXPOSTURE_COMPILATION_CACHE`` (``off`` for none); else ``jaxposture/xla`` in
-    ``XDG_CACHE_HOME`` (``~/.cache``). Its size is not limited (JAX's limit needs ``filelock``, not
-    a dependency): delete the folder to empty it."""
-    if jax.config.jax_compilation_cache_dir:
-        return jax.config.jax_compilation_cache_dir
+    Off unless asked for, as in JAX: XLA:CPU refuses every entry it wrote on some Intel hosts and
+    logs an error for each (jax-ml/jax#38445). The entries go in a subfolder per host CPU, since
+    the loader refuses an entry compiled for another one (a home folder shared by a cluster).
+    A folder JAX already has (``JAX_COMPILATION_CACHE_DIR``) is kept. Its size is not limited
+    (JAX's limit needs ``filelock``, not a dependency): delete the folder to empty it.
+
+    Raises:
+      ValueError: the folder cannot be made or written, in one line naming it.
+    """
+    if jax.config.jax_compilation_cache_dir or not jax.config.jax_enable_compilation_cache:
+        return jax.config.jax_compilation_cache_dir if jax.config.jax_enable_compilation_cache else None
     choice = os.environ.get(CACHE_ENV, "")
-    if choice == "off":
+    if not choice:
         return None
-    home = os.environ.get("XDG_CACHE_HOME") or os.path.join(os.path.expanduser("~"), ".cache")
-    folder = choice or os.path.join(home, "jaxposture", "xla")
+    folder = os.path.join(os.path.expanduser(choice), f"host-{_host_cpu()}")
     try:
         os.makedirs(folder, exist_ok=True)
+        if not os.access(folder, os.W_OK | os.X_OK):
+            raise PermissionError(13, "Permission denied")
     except OSError as error:
-        if choice:  # asked for: say so; the default folder unusable (a read-only home): no cache
-            raise ValueError(f"{CACHE_ENV}: cannot use {choice!r} as a folder ({error.strerror})") from None
-        return None
+        raise ValueError(f"{CACHE_ENV}: cannot use {choice!r} as a folder ({error.strerror})") from None
     jax.config.update("jax_compilation_cache_dir", folder)
     return folder
+
+
+def _host_cpu() -> str:
+    """12 hex digits naming this host's CPU: its model and feature flags where Linux lists them."""
+    try:
+        with open("/proc/cpuinfo") as info:
+            lines = [line for line in info if line.startswith(("vendor_id", "model name", "flags"))][:3]
+    except OSError:
+        lines = [platform.machine(), platform.processor()]
+    return hashlib.sha256("".join(lines).encode()).hexdigest()[:12]
 
 
 def compiler_options() -> dict[str, Any] | None:

@@ -101,8 +101,11 @@ def _pair_major(term: Callable, reduce: Callable) -> Callable:
         else:
             pairs = jax.tree.map(lambda x, b: jnp.moveaxis(x, 0, 1) if b else jnp.asarray(x)[:, None], pairs, pairs_b)
             values = terms(shared, pairs)
-        # One element's output: reduce over the pairs alone (from the shapes: tracing the
-        # primal again here was a third of a 3-D program's trace).
+        for v in jax.tree.leaves(values):  # the term kept the leading (pairs, batch) axes
+            if v.ndim < 2 or v.shape[1] not in (1, axis_size):
+                raise ValueError(f"term must be elementwise, keeping the leading (pairs, batch) axes: got {v.shape}")
+        # One element's output: reduce over the pairs alone, from the shapes (tracing the primal
+        # again here was one of each unrolled kernel's three traces).
         one = jax.tree.map(lambda v: jax.ShapeDtypeStruct(v.shape[:1] + v.shape[2:], v.dtype), values)
         want = [x.shape for x in jax.tree.leaves(jax.eval_shape(reduce, one))]
         out = reduce(values)

@@ -14,6 +14,8 @@ that sphere: the host-side validity checks use the sphere (a conservative gap), 
 
 from __future__ import annotations
 
+from typing import Iterable
+
 import numpy as np
 
 from .. import spatial
@@ -71,8 +73,8 @@ def _tracker_poses(
     """(S, K, n+1, 3) joints every ``every`` steps of the plain pseudoinverse tracker on ``targets``
     (S, T, 3) for S arms at once (closed loop, dead-beat, the step scaled to |Δθ_i| ≤ max_step),
     without obstacles: where the arm's body goes when nothing steers it. Host-side NumPy, so
-    scenes do not depend on JAX's settings; batched over the arms since a Python loop per arm took
-    a third of a second a scene."""
+    scenes do not depend on JAX's settings; batched over the arms, since a Python loop per arm was
+    most of the time a 3-D family took to make."""
     theta = angles.copy()
     scenes, n = lengths.shape
     eye = np.broadcast_to(np.eye(3), (scenes, 3, 3))
@@ -93,9 +95,8 @@ def _tracker_poses(
         lever = np.repeat(joints[:, -1:] - joints[:, :-1], 2, axis=1)  # each joint's two axes share a lever
         J = np.ascontiguousarray(np.swapaxes(np.cross(np.stack(axes, 1), lever), 1, 2))  # (S, 3, 2n)
         motion = targets[:, k + 1] - joints[:, -1]
-        step = (np.swapaxes(J, 1, 2) @ np.linalg.solve(J @ np.swapaxes(J, 1, 2) + 1e-6 * np.eye(3), motion[..., None]))[
-            ..., 0
-        ]
+        Jt = np.swapaxes(J, 1, 2)
+        step = (Jt @ np.linalg.solve(J @ Jt + 1e-6 * np.eye(3), motion[..., None]))[..., 0]
         step *= np.minimum(1.0, max_step / np.maximum(np.max(np.abs(step), axis=1), 1e-300))[:, None]
         theta = theta + step.reshape(theta.shape)
     return np.stack(poses, 1)
@@ -156,7 +157,7 @@ def make_scene(
 
 def make_scenes(
     family: str,
-    seeds,
+    seeds: Iterable[int],
     num_links: int = 10,
     num_obstacles: int = 8,
     reach: float = 20.0,
@@ -175,7 +176,8 @@ def make_scenes(
         starts.append((seed, rng, lengths, angles, joints, waypoints, polyline_targets(waypoints, steps)))
     if not starts:
         return []
-    poses = _tracker_poses(*(np.stack([start[i] for start in starts]) for i in (2, 3, 6)))
+    _, _, lengths, angles, _, _, targets = zip(*starts)
+    poses = _tracker_poses(np.stack(lengths), np.stack(angles), np.stack(targets))
     return [
         _place_obstacles(
             family, seed, rng, lengths, angles, joints, waypoints, swept, num_obstacles, steps, safe_distance

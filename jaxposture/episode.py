@@ -24,6 +24,14 @@ class RunResult(NamedTuple):
     arrays: dict[str, np.ndarray]
 
 
+def obstacles_over(scene, steps: int, dt: float) -> np.ndarray:
+    """The obstacles' vertices at each of the ``steps + 1`` states, (steps + 1, obstacles, vertices,
+    dimension) float32: each moves at its constant velocity (``scene.obstacles.velocity``)."""
+    t = np.arange(steps + 1)[:, None, None, None] * dt
+    moved = np.asarray(scene.obstacles.vertices)[None] + t * np.asarray(scene.obstacles.velocity)[None, :, None, :]
+    return moved.astype(np.float32)
+
+
 def simulate(scenario: Scenario) -> RunResult:
     """Roll out ``scenario`` with its [controller]; the arrays of trajectory.npz and the metrics."""
     scene = scenarios.build_scene(scenario)
@@ -32,15 +40,11 @@ def simulate(scenario: Scenario) -> RunResult:
     start = time.perf_counter()
     summary, trajectory = jax.block_until_ready(jitted_rollout(scene, params, method=methods.get(method)))
     wall = time.perf_counter() - start
-    steps = np.arange(scenario.steps + 1)
-    obstacles = np.asarray(scene.obstacles.vertices)[None] + (
-        steps[:, None, None, None] * scenario.dt * np.asarray(scene.obstacles.velocity)[None, :, None, :]
-    )
     arrays = {
         "theta": np.asarray(trajectory.theta),
         "joints": np.asarray(trajectory.joints),
         "target": np.asarray(scene.targets),
-        "obstacles": obstacles.astype(np.float32),
+        "obstacles": obstacles_over(scene, scenario.steps, scenario.dt),
         "active": np.asarray(scene.obstacles.active),
         "clearance": np.asarray(trajectory.clearance),
         "tracking_error": np.asarray(trajectory.tracking_error),

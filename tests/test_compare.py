@@ -90,11 +90,12 @@ def test_keep_gets_each_scenes_episode_as_single_rollouts_give_it():
         assert int(summary.first_contact_step[i]) == int(one.first_contact_step)
 
 
-def test_the_cli_keeps_only_the_lost_scenes_episodes():
+@pytest.mark.parametrize("draw", [True, False])
+def test_the_cli_keeps_only_the_lost_scenes_episodes(draw):
     from jaxposture.cli.compare import _Losses
 
     runs = lambda k: (np.full((3, 4, 2), k), np.array([-1, 5, -1]) + k, np.array([0.1, 0.2, 0.3]) * k)  # noqa: E731
-    keep, summary = _Losses(), lambda r: type("S", (), {"first_contact_step": r[1], "max_tracking_error": r[2]})()
+    keep, summary = _Losses(draw), lambda r: type("S", (), {"first_contact_step": r[1], "max_tracking_error": r[2]})()
     trajectory = lambda r: type("T", (), {"joints": r[0]})()  # noqa: E731
     for family, method, ok, k in (
         ("clutter", "posture", [True, False, False], 1),
@@ -104,8 +105,12 @@ def test_the_cli_keeps_only_the_lost_scenes_episodes():
         ("corridor", "pseudoinverse", [False, True, True], 5),
     ):
         keep(family, method, np.array(ok), summary(runs(k)), trajectory(runs(k)))
-    assert set(keep.runs) == {"corridor"}  # the first family reduced to its lost scene when the next began
+    assert set(keep.runs) == ({"corridor"} if draw else set())  # clutter reduced to its lost scene when corridor began
     keep.finish()
+    assert keep.lost == {"clutter": (1, "pseudoinverse"), "corridor": None}  # as compare.defeats
+    if not draw:
+        assert keep.kept == {}
+        return
     assert keep.runs == {} and set(keep.kept) == {"clutter"}  # posture loses no corridor scene
     assert set(keep.kept["clutter"]) == {"posture", "pseudoinverse"}
     for method, k in (("posture", 1), ("pseudoinverse", 2)):  # scene 1, the first posture loses
@@ -161,8 +166,9 @@ def test_cli_writes_table_json_and_figure(tmp_path, capsys):
     data = json.loads((out / "compare.json").read_text())
     assert [r["method"] for r in data["rows"]] == list(METHODS)
     assert "| clutter | posture |" in capsys.readouterr().out
-    for name in names - {"compare.md", "compare.json", "compare.png"}:
-        assert name.startswith("defeat_clutter_") and name.endswith(".png")  # the paper's method lost a scene
+    lost = data["posture_defeated"]["clutter"]  # [scene, winner], or None where posture lost none
+    drawn = {f"defeat_clutter_{m}.png" for m in ("posture", lost[1])} if lost else set()
+    assert names - {"compare.md", "compare.json", "compare.png"} == drawn
 
 
 @pytest.mark.parametrize(

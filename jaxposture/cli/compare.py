@@ -8,7 +8,7 @@ from pathlib import Path
 
 import numpy as np
 
-from .. import compare, methods, scenarios
+from .. import compare, episode, methods, scenarios
 from ..scenarios import ConfigError
 from ..scenarios import families as suite
 from .files import write_atomically
@@ -16,31 +16,35 @@ from .progress import Bar, add_quiet
 
 
 class _Losses:
-    """For ``compare``'s ``keep``: of each family, the joints and verdicts of posture and of the
-    winner on the scene where posture loses (:func:`jaxposture.compare.defeats`), so that its
-    figures draw the table's own episodes, not a rerun (one compile per scene shape: minutes in 3-D).
-    A family's runs are held until the next family begins, then reduced to that scene."""
+    """For ``compare``'s ``keep``: of each family, the scene where posture loses and its winner
+    (:func:`jaxposture.compare.defeats`, in ``lost``) and, with ``draw``, the joints and verdicts of
+    both there, so that the figures draw the table's own episodes, not a rerun (one compile per scene
+    shape: minutes in 3-D). A family's runs are held until the next family begins."""
 
-    def __init__(self):
-        self.ok, self.runs, self.kept = {}, {}, {}
+    def __init__(self, draw: bool = True):
+        self.draw, self.ok, self.runs, self.lost, self.kept = draw, {}, {}, {}, {}
 
     def __call__(self, family, method, ok, summary, trajectory) -> None:
         if method not in methods.METHODS:  # a method behind a safety filter: not drawn
             return
-        if self.runs and family not in self.runs:
+        if self.ok and family not in self.ok:
             self.finish()
         self.ok.setdefault(family, {})[method] = ok
-        record = (trajectory.joints, summary.first_contact_step, summary.max_tracking_error)
-        self.runs.setdefault(family, {})[method] = record
+        if self.draw:
+            record = (trajectory.joints, summary.first_contact_step, summary.max_tracking_error)
+            self.runs.setdefault(family, {})[method] = record
 
     def finish(self) -> None:
-        """Keep the lost scene of the families run so far; drop the rest of their episodes."""
-        for family, runs in self.runs.items():
-            case = compare.defeats({family: self.ok[family]})[family] if "posture" in runs else None
-            if case is not None:
+        """Find the lost scene of the families run so far; keep only its episodes."""
+        for family, by_method in self.ok.items():
+            if "posture" not in by_method:
+                continue
+            case = self.lost[family] = compare.defeats({family: by_method})[family]
+            if case is not None and self.draw:
                 index, winner = case
+                runs = self.runs[family]
                 self.kept[family] = {m: tuple(np.asarray(x[index]) for x in runs[m]) for m in ("posture", winner)}
-        self.runs = {}
+        self.ok, self.runs = {}, {}
 
 
 def _defeat_figures(folder: Path, lost: dict, kept: dict, seed: int, links: int, steps: int) -> None:
@@ -53,12 +57,7 @@ def _defeat_figures(folder: Path, lost: dict, kept: dict, seed: int, links: int,
         index, winner = case
         scenario = suite.make_scene(family, seed + index, num_links=links, steps=steps)
         scene = scenarios.build_scene(scenario)
-        moved = (
-            np.arange(steps + 1)[:, None, None, None]
-            * scenario.dt
-            * np.asarray(scene.obstacles.velocity)[None, :, None]
-        )
-        obstacles = (np.asarray(scene.obstacles.vertices)[None] + moved).astype(np.float32)
+        obstacles = episode.obstacles_over(scene, steps, scenario.dt)
         for method in ("posture", winner):
             joints, first, error = kept[family][method]
             verdict = "collision-free" if first < 0 else f"contact at step {first}"
@@ -87,17 +86,16 @@ def command(args: argparse.Namespace) -> int:
     if args.scenes < 1 or args.steps < 1 or args.links < 3:
         raise ConfigError("--scenes and --steps must be ≥ 1 and --links ≥ 3")
     safety = ("none", *dict.fromkeys(f for f in args.safety or () if f != "none"))
-    losses = _Losses()
+    losses = _Losses(draw=not args.no_figures)
     with Bar(None, "compare", "run", args.quiet) as bar:
-        rows, success = compare.compare(
+        rows, _ = compare.compare(
             families, args.scenes, args.links, args.steps, chosen, seed=seed, progress=bar.say, safety=safety,
-            tick=bar.update_to, keep=None if args.no_figures else losses,
+            tick=bar.update_to, keep=losses,
         )  # fmt: skip
     losses.finish()
     table = compare.markdown(rows)
     out = Path(args.out) if args.out else Path("runs") / "compare"
-    plain = {family: {m: ok for m, ok in by.items() if m in methods.METHODS} for family, by in success.items()}
-    lost = compare.defeats(plain) if all("posture" in by for by in plain.values()) else {}
+    lost = losses.lost
 
     def write(folder: Path) -> None:
         (folder / "compare.md").write_text(table)

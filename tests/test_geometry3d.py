@@ -664,6 +664,35 @@ def test_the_posture_kernel_gives_escape_terms_values(cases):
     assert unique.sum() > 300 and (out["sd"] < 0).sum() > 100
 
 
+@pytest.mark.parametrize("dtype", [np.float32, np.float64])
+def test_the_posture_kernel_finds_an_end_over_each_face(dtype):
+    """A segment leaving each face's centroid along its normal, at height 0.3: the closest pair is
+    its start and the centroid, on every face of padded random hulls. The kernel tests only the
+    face highest over an end, whose own row (n · n, not exactly 1 in rounding) it must accept."""
+    from jaxposture.spatial import contact
+
+    rng = np.random.default_rng(11)
+    hulls = [g.prepare_polyhedron(random_points(rng)) for _ in range(24)]
+    faces = [(i, f) for i, h in enumerate(hulls) for f in range(len(h.normals))]
+    batch = as_dtype(g.pad_polyhedra([hulls[i] for i, _ in faces], **PAD), dtype)
+    normal = np.array([hulls[i].normals[f] for i, f in faces])
+    p0 = np.array([hulls[i].face_points[f] for i, f in faces]) + 0.3 * normal
+    p1 = p0 + 0.5 * normal
+
+    def start_over_face(a, b, polyhedron):
+        c = contact.contact(tuple(a), tuple(b), polyhedron)
+        return c.squared, c.tau, jnp.stack(c.gap), c.separation
+
+    squared, tau, gap, separation = map(
+        np.asarray, jax.jit(jax.vmap(start_over_face))(jnp.asarray(p0, dtype), jnp.asarray(p1, dtype), batch)
+    )
+    tol = 1e-5 if dtype == np.float32 else 1e-12
+    np.testing.assert_allclose(squared, 0.09, atol=tol)
+    np.testing.assert_allclose(separation, 0.3, atol=tol)
+    assert np.all(tau == 0)
+    np.testing.assert_allclose(gap / np.linalg.norm(gap, axis=1, keepdims=True), normal, atol=10 * tol)
+
+
 def test_the_posture_kernel_under_differentiation_has_its_values(cases):
     """Differentiated, the posture kernel's escape angles (spatial.posture._fast_pair) are its
     array form's, values too: the same distance and angles as the plain kernel's but for

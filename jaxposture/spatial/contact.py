@@ -53,7 +53,6 @@ class Rows(NamedTuple):
     edge_inv_sq: Array  # (E,) 1 / |e|²
     normals: Array  # (F, 3) outward unit normals
     offsets: Array  # (F,) n · (a point of the face)
-    cosines: Array  # (F, F) n_h · n_g, exactly 1 for a face and its padding copies
     directions: Array  # (D, 3) edge directions
     scale: Array  # () the largest vertex coordinate, for the noise floor
 
@@ -61,7 +60,6 @@ class Rows(NamedTuple):
 def rows(polyhedron) -> Rows:
     """The :class:`Rows` of one Polyhedron (vmap it for (P, ...) leaves)."""
     n = polyhedron.normals
-    same = jnp.all(n[:, None, :] == n[None, :, :], axis=-1)
     starts = polyhedron.edges[:, 0]
     edges = polyhedron.edges[:, 1] - starts
     return Rows(
@@ -71,7 +69,6 @@ def rows(polyhedron) -> Rows:
         edge_inv_sq=safe_inverse(jnp.sum(edges * edges, axis=-1)),
         normals=n,
         offsets=jnp.sum(n * polyhedron.face_points, axis=-1),
-        cosines=jnp.where(same, 1.0, n @ n.T),
         directions=polyhedron.edge_directions,
         scale=jnp.max(jnp.abs(polyhedron.vertices)),
     )
@@ -154,25 +151,23 @@ def contact(p0, p1, polyhedron, clip: bool = False):
         # by rounding simply loses to an endpoint candidate.
         g = tuple(tau_num * s[i] - mm * w[i] - t_num * e[i] for i in range(3))
         state = offer(state, _dot(g, g), mm * mm, tau_num, mm, g, valid)
-    # Each segment end onto each face: its foot on face g's plane is on the face iff
-    # height_h <= height_g (n_h · n_g) for every other face h.
+    # Each segment end onto a face. Only the face whose plane is highest over the end can win: a
+    # foot on face g makes height_g the end's distance, and every height_h at most it. Its foot
+    # is on it iff height_h <= height_g (n_h · n_g) for every face h, within rounding (h = g and
+    # g's padding copies give height_g (1 - n_g · n_g)). One test per face, not per pair of faces.
     heights = [[_dot(n, end) - o for n, o in zip(normals, offsets)] for end in (p0, p1)]
     for height, t_end in zip(heights, (zero, one)):
-        for g, n in enumerate(normals):
-            on = None
-            for h in range(len(normals)):
-                if h != g:
-                    ok = height[h] <= height[g] * r.cosines[..., h, g]
-                    on = ok if on is None else on & ok
-            state = offer(
-                state,
-                height[g] * height[g],
-                one,
-                t_end,
-                one,
-                (height[g] * n[0], height[g] * n[1], height[g] * n[2]),
-                on,
-            )
+        top, n_top = height[0], normals[0]
+        for h, n in zip(height[1:], normals[1:]):
+            higher = h > top
+            top = jnp.where(higher, h, top)
+            n_top = tuple(jnp.where(higher, x, y) for x, y in zip(n, n_top))
+        slack = 16 * jnp.finfo(top.dtype).eps * jnp.abs(top)  # |1 - n · n| of a unit normal, with room
+        on = None
+        for h, n in zip(height, normals):
+            ok = h - top * _dot(n, n_top) <= slack
+            on = ok if on is None else on & ok
+        state = offer(state, top * top, one, t_end, one, (top * n_top[0], top * n_top[1], top * n_top[2]), on)
     b_num, b_den, bt_num, bt_den, gap = state
     # The separating axes: each face normal, then each s × u, the segment on its + or - side.
     separation, axis = None, None

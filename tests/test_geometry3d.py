@@ -668,7 +668,8 @@ def test_the_posture_kernel_gives_escape_terms_values(cases):
 def test_the_posture_kernel_finds_an_end_over_each_face(dtype):
     """A segment leaving each face's centroid along its normal, at height 0.3: the closest pair is
     its start and the centroid, on every face of padded random hulls. The kernel tests only the
-    face highest over an end, whose own row (n · n, not exactly 1 in rounding) it must accept."""
+    face highest over an end, against every other face: its own row (n · n is not exactly 1 in
+    rounding) and its padding copies must be left out."""
     from jaxposture.spatial import contact
 
     rng = np.random.default_rng(11)

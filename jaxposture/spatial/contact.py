@@ -1,6 +1,7 @@
 """The segment–polyhedron contact kernel that control and clearance run, written for speed.
 
-The same exact method as :mod:`jaxposture.spatial.geometry` (its module docstring), but written as
+The same exact method as :mod:`jaxposture.spatial.geometry` (its module docstring; here each
+segment end is offered only to the face whose plane is highest over it), but written as
 the planar kernel is (:func:`jaxposture.planar.geometry._contact`): every loop over the features
 is unrolled in Python and every quantity is a scalar per feature, so under ``jax.vmap`` XLA fuses
 the pair into a few elementwise kernels over the batch, with no reduction over a tiny axis and no
@@ -151,10 +152,12 @@ def contact(p0, p1, polyhedron, clip: bool = False):
         # by rounding simply loses to an endpoint candidate.
         g = tuple(tau_num * s[i] - mm * w[i] - t_num * e[i] for i in range(3))
         state = offer(state, _dot(g, g), mm * mm, tau_num, mm, g, valid)
-    # Each segment end onto a face. Only the face whose plane is highest over the end can win: a
-    # foot on face g makes height_g the end's distance, and every height_h at most it. Its foot
-    # is on it iff height_h <= height_g (n_h · n_g) for every face h, within rounding (h = g and
-    # g's padding copies give height_g (1 - n_g · n_g)). One test per face, not per pair of faces.
+    # Each segment end onto a face: its foot on face g's plane is on the face iff
+    # height_h <= height_g (n_h · n_g) for every other face h. Only the face whose plane is highest
+    # over the end can win, so only it is tested (F comparisons, not F²): outside, a foot on face g
+    # makes height_g the end's distance and every height_h at most it; inside, every height is
+    # <= 0, and the highest has the least square and its foot is always on its face. The "other"
+    # faces leave out g's padding copies, which have its very normal.
     heights = [[_dot(n, end) - o for n, o in zip(normals, offsets)] for end in (p0, p1)]
     for height, t_end in zip(heights, (zero, one)):
         top, n_top = height[0], normals[0]
@@ -162,10 +165,10 @@ def contact(p0, p1, polyhedron, clip: bool = False):
             higher = h > top
             top = jnp.where(higher, h, top)
             n_top = tuple(jnp.where(higher, x, y) for x, y in zip(n, n_top))
-        slack = 16 * jnp.finfo(top.dtype).eps * jnp.abs(top)  # |1 - n · n| of a unit normal, with room
         on = None
         for h, n in zip(height, normals):
-            ok = h - top * _dot(n, n_top) <= slack
+            same = (n[0] == n_top[0]) & (n[1] == n_top[1]) & (n[2] == n_top[2])
+            ok = same | (h <= top * _dot(n, n_top))
             on = ok if on is None else on & ok
         state = offer(state, top * top, one, t_end, one, (top * n_top[0], top * n_top[1], top * n_top[2]), on)
     b_num, b_den, bt_num, bt_den, gap = state

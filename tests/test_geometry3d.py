@@ -665,33 +665,41 @@ def test_the_posture_kernel_gives_escape_terms_values(cases):
 
 
 @pytest.mark.parametrize("dtype", [np.float32, np.float64])
-def test_the_posture_kernel_finds_an_end_over_each_face(dtype):
-    """A segment leaving each face's centroid along its normal, at height 0.3: the closest pair is
-    its start and the centroid, on every face of padded random hulls. The kernel tests only the
-    face highest over an end, against every other face: its own row (n · n is not exactly 1 in
-    rounding) and its padding copies must be left out."""
+def test_the_posture_kernel_finds_an_end_over_each_face_and_off_every_vertex(dtype):
+    """Segments leaving each face's centroid along its normal, and each vertex along the sum of
+    its faces' normals (inside its normal cone), by 0.3: the closest pair is the start and that
+    centroid or vertex, on padded random hulls. The kernel tests only the face highest over an
+    end, against every other face: its own row (n · n is not exactly 1 in rounding) and its padding
+    copies must be left out, and off a vertex that face's foot is off the face, so rejected."""
     from jaxposture.spatial import contact
 
     rng = np.random.default_rng(11)
     hulls = [g.prepare_polyhedron(random_points(rng)) for _ in range(24)]
-    faces = [(i, f) for i, h in enumerate(hulls) for f in range(len(h.normals))]
-    batch = as_dtype(g.pad_polyhedra([hulls[i] for i, _ in faces], **PAD), dtype)
-    normal = np.array([hulls[i].normals[f] for i, f in faces])
-    p0 = np.array([hulls[i].face_points[f] for i, f in faces]) + 0.3 * normal
-    p1 = p0 + 0.5 * normal
+    cases, starts, leaving, face = [], [], [], []
+    for i, h in enumerate(hulls):
+        for centre, n in zip(h.face_points, h.normals):
+            cases.append(i), starts.append(centre), leaving.append(n), face.append(True)
+        for v in h.vertices:
+            on = np.abs(h.normals @ v - np.sum(h.normals * h.face_points, axis=1)) < 1e-9
+            cone = h.normals[on].sum(axis=0)
+            cases.append(i), starts.append(v), leaving.append(cone / np.linalg.norm(cone)), face.append(False)
+    batch = as_dtype(g.pad_polyhedra([hulls[i] for i in cases], **PAD), dtype)
+    direction = np.array(leaving)
+    p0 = np.array(starts) + 0.3 * direction
+    p1 = p0 + 0.5 * direction
 
-    def start_over_face(a, b, polyhedron):
+    def closest(a, b, polyhedron):
         c = contact.contact(tuple(a), tuple(b), polyhedron)
         return c.squared, c.tau, jnp.stack(c.gap), c.separation
 
     squared, tau, gap, separation = map(
-        np.asarray, jax.jit(jax.vmap(start_over_face))(jnp.asarray(p0, dtype), jnp.asarray(p1, dtype), batch)
+        np.asarray, jax.jit(jax.vmap(closest))(jnp.asarray(p0, dtype), jnp.asarray(p1, dtype), batch)
     )
     tol = 1e-5 if dtype == np.float32 else 1e-12
     np.testing.assert_allclose(squared, 0.09, atol=tol)
-    np.testing.assert_allclose(separation, 0.3, atol=tol)
-    assert np.all(tau == 0)
-    np.testing.assert_allclose(gap / np.linalg.norm(gap, axis=1, keepdims=True), normal, atol=10 * tol)
+    np.testing.assert_allclose(separation[np.array(face)], 0.3, atol=tol)  # off a vertex, the axes give less
+    assert np.all(tau == 0) and 0 < sum(face) < len(face)
+    np.testing.assert_allclose(gap / np.linalg.norm(gap, axis=1, keepdims=True), direction, atol=10 * tol)
 
 
 def test_the_posture_kernel_under_differentiation_has_its_values(cases):

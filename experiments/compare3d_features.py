@@ -1,5 +1,4 @@
-"""Which of the polyhedra's features `compare --dimension 3`'s posture program spends its time on
-(docs/performance.md#compare-in-3-d).
+"""Where compare's 3-D posture program spends its time, by polyhedron feature (docs/performance.md#compare-in-3-d).
 
     python experiments/compare3d_features.py [--family clutter3d] [--scenes 128] [--steps 100] [--rounds 1]
 
@@ -8,8 +7,11 @@ CPU device per core) on one family's scenes (10 links, 8 polyhedra padded as com
 then runs it with every polyhedron cut to the first of one kind of feature: its edges, its faces
 (normals and points together), its vertices or its edge directions. The kernel is branchless, so
 its cost follows the padded counts, not the values; the cut scenes' trajectories mean nothing.
-Each variant runs in a fresh process (so each compiles cold), the variants alternated over the
-rounds. Prints wall compile seconds and µs per arm-step (the best of three runs).
+The cuts do not isolate one kind of candidate each: one vertex also shortens each edge direction's
+separating axis (a dot with every vertex), one face the clip. Each variant runs in a fresh process
+with JAX's compilation cache off, so each compiles cold, the variants alternated over the rounds.
+Prints the wall seconds of one lower and compile, and µs per arm-step: the best of three runs
+after a warm-up call.
 """
 
 import argparse
@@ -27,15 +29,17 @@ def child(family: str, scenes: int, steps: int, variant: str) -> dict:
 
     from jaxposture import scenarios
     from jaxposture.batch import compiled_rollout, cpu_device_per_core, place_evenly
+    from jaxposture.compare import SEED
     from jaxposture.core import compiling
     from jaxposture.core.pytree import replace
     from jaxposture.scenarios import families
 
     jax.config.update("jax_cpu_enable_async_dispatch", False)  # as the command line sets JAX up
+    jax.config.update("jax_enable_compilation_cache", False)  # the compile is measured, as bench does
     cpu_device_per_core()
     compiling.vectorize_wide_kernels()
 
-    family_scenes = families.make_family(family, scenes, seed=100_000, num_links=10, steps=steps)
+    family_scenes = families.make_family(family, scenes, seed=SEED, num_links=10, steps=steps)
     stacked = scenarios.stack_scenes(family_scenes)
     params = scenarios.build_params(family_scenes[0].with_controller(method="posture"))
     first = lambda x: x[:, :, :1]  # noqa: E731  (scenes, polyhedra, features, ...)
@@ -67,17 +71,18 @@ def child(family: str, scenes: int, steps: int, variant: str) -> dict:
 
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    parser.add_argument("--family", default="clutter3d")
+    parser.add_argument("--family", default="clutter3d", choices=("clutter3d", "corridor3d", "crossing3d"))
     parser.add_argument("--scenes", type=int, default=128)
     parser.add_argument("--steps", type=int, default=100)
     parser.add_argument("--rounds", type=int, default=1)
-    parser.add_argument("--child", help=argparse.SUPPRESS)
+    parser.add_argument("--child", choices=VARIANTS, help=argparse.SUPPRESS)
     options = parser.parse_args()
     if options.child:
         print(json.dumps(child(options.family, options.scenes, options.steps, options.child)))
         return
     here = os.path.dirname(os.path.abspath(__file__))
-    print(f"{options.family}, {options.scenes} scenes, {options.steps} steps, posture, float32")
+    cpus = len(os.sched_getaffinity(0))
+    print(f"{options.family}, {options.scenes} scenes, {options.steps} steps, posture, float32, {cpus} CPUs")
     print(f"{'polyhedra':14s} {'V':>3s} {'E':>3s} {'F':>3s} {'D':>3s} {'compile s':>10s} {'µs/arm-step':>12s}")
     for _ in range(options.rounds):
         for variant in VARIANTS:

@@ -1,18 +1,19 @@
 """The segment–polyhedron contact kernel that control and clearance run, written for speed.
 
-The same exact method as :mod:`jaxposture.spatial.geometry` (its module docstring; here each
-segment end is offered only to the face whose plane is highest over it), but written as
-the planar kernel is (:func:`jaxposture.planar.geometry._contact`): every loop over the features
-is unrolled in Python and every quantity is a scalar per feature, so under ``jax.vmap`` XLA fuses
-the pair into a few elementwise kernels over the batch, with no reduction over a tiny axis and no
-gather. For the clearance, the array form in ``geometry`` took 575–596 ns of CPU per pair on a
-2-core CPU (argmin, then a gather, per pair) and this 62–116 (``python experiments/profile3d.py``).
+Exact, as :mod:`jaxposture.spatial.geometry` (its module docstring) is, but with fewer candidates:
+each edge is one segment–segment closest pair (which covers each segment end onto the edge and
+each vertex onto the segment, so vertices need none of their own), and each segment end is offered
+only to the face whose plane is highest over it. It is written as the planar kernel is
+(:func:`jaxposture.planar.geometry._contact`): every loop over the features is unrolled in Python
+and every quantity is a scalar per feature, so under ``jax.vmap`` XLA fuses the pair into a few
+elementwise kernels over the batch, with no reduction over a tiny axis and no gather. For the
+clearance, the array form in ``geometry`` took 575–596 ns of CPU per pair on a 2-core CPU (argmin,
+then a gather, per pair) and this 62–116 (``python experiments/profile3d.py``).
 
-Only running values are carried through the candidates: the best squared gap as a fraction
-(numerator, denominator; the common perpendicular's gap is carried as |m|² (h - k), m = s × e,
-and compared by cross-multiplying, so the loop divides by nothing that depends on the pair),
-the winner's segment parameter as a fraction, and its gap h - k up to a positive scale. Nothing
-is rebuilt from an index afterwards.
+Only running values are carried through the candidates: the best squared gap, the winner's
+segment parameter and its gap h - k. Every candidate is a pair of actual points, so nothing is
+rebuilt from an index afterwards, and the array form's separate method stays an independent
+check of this one (``tests/test_geometry3d.py``).
 """
 
 from __future__ import annotations
@@ -30,9 +31,9 @@ Array = jax.Array
 class Contact(NamedTuple):
     """What one segment and one polyhedron give control and clearance (all ()-shaped but where named).
 
-    squared: the squared distance when they miss (the carried fraction, divided once at the end).
+    squared: the squared distance when they miss.
     tau: the closest point's parameter on the segment, h = p0 + tau (p1 - p0).
-    gap: (3,) a positive multiple of h - k for the closest pair (a triple of ()).
+    gap: (3,) h - k for the closest pair (a triple of ()).
     separation: the largest separating-axis gap (> 0 separated; else minus the exact depth).
     axis: (3,) its unit axis, from the polyhedron toward the segment (a triple of ()).
     """
@@ -113,45 +114,40 @@ def contact(p0, p1, polyhedron, clip: bool = False):
     s_inv_sq = safe_inverse(s_sq)
     one = jnp.ones_like(s_sq)
     zero = jnp.zeros_like(s_sq)
-    # Running best: squared gap num / den, tau num / den, gap direction.
+    # Running best: the squared gap, the segment parameter and the gap h - k (every candidate is a
+    # pair of actual points, so nothing is carried as a fraction).
     state = None
 
-    def offer(state, num, den, t_num, t_den, g, valid=None):
+    def offer(state, squared, t, g, valid=None):
         if state is None:
-            return (num, den, t_num, t_den, g)
-        b_num, b_den, bt_num, bt_den, bg = state
-        better = num * b_den < b_num * den
+            return (squared, t, g)
+        b_squared, b_t, b_g = state
+        better = squared < b_squared
         if valid is not None:
             better = better & valid
         pick = lambda x, y: jnp.where(better, x, y)  # noqa: E731
-        return (pick(num, b_num), pick(den, b_den), pick(t_num, bt_num), pick(t_den, bt_den), tuple(map(pick, g, bg)))
+        return (pick(squared, b_squared), pick(t, b_t), tuple(map(pick, g, b_g)))
 
-    # Each vertex onto the segment.
-    for v in vertices:
-        w = _sub(v, p0)
-        t = jnp.clip(_dot(w, s) * s_inv_sq, 0.0, 1.0)
-        g = (t * s[0] - w[0], t * s[1] - w[1], t * s[2] - w[2])
-        state = offer(state, _dot(g, g), one, t, one, g)
+    # Each edge against the segment, as one segment-segment closest pair (Ericson, Real-Time
+    # Collision Detection, 5.1.9): the lines' common perpendicular, its foot tau clamped to the
+    # segment, the edge's point t closest to it clamped to the edge and, when t was clamped, tau
+    # again for that point. It covers each segment end onto the edge and each vertex (an edge's
+    # end) onto the segment, so vertices need no candidates of their own. The foot is found in the
+    # plane normal to e, u = s - (s.e / |e|^2) e, not from |s|^2 |e|^2 - (s.e)^2, which cancels
+    # near parallel; there a rounded foot is still a point of the segment, whose edge point
+    # follows it, so the pair's distance is off by rounding only.
     for j, (a, e) in enumerate(zip(starts, edges)):
         e_inv_sq = r.edge_inv_sq[..., j]
-        # Each segment end onto the edge.
-        for end, t_end in ((p0, zero), (p1, one)):
-            q = _sub(end, a)
-            t = jnp.clip(_dot(q, e) * e_inv_sq, 0.0, 1.0)
-            g = (q[0] - t * e[0], q[1] - t * e[1], q[2] - t * e[2])
-            state = offer(state, _dot(g, g), one, t_end, one, g)
-        # The common perpendicular of the two lines, m = s × e (|m|², not |s|²|e|² - (s·e)²,
-        # which cancels near parallel): valid when both feet are inside, 0 <= num <= |m|².
-        m = _cross(s, e)
-        mm = _dot(m, m)
         w = _sub(a, p0)
-        tau_num = _dot(_cross(w, e), m)
-        t_num = _dot(_cross(w, s), m)
-        valid = (mm > 0) & (tau_num >= 0) & (tau_num <= mm) & (t_num >= 0) & (t_num <= mm)
-        # Its gap as |m|² (h - k), ranked on that actual gap: a near-parallel perpendicular spoiled
-        # by rounding simply loses to an endpoint candidate.
-        g = tuple(tau_num * s[i] - mm * w[i] - t_num * e[i] for i in range(3))
-        state = offer(state, _dot(g, g), mm * mm, tau_num, mm, g, valid)
+        se, sw, ew = _dot(s, e), _dot(s, w), _dot(e, w)
+        along = se * e_inv_sq
+        u = (s[0] - along * e[0], s[1] - along * e[1], s[2] - along * e[2])
+        tau = jnp.clip(_dot(u, w) * safe_inverse(_dot(u, u)), 0.0, 1.0)
+        t_line = (tau * se - ew) * e_inv_sq
+        t = jnp.clip(t_line, 0.0, 1.0)
+        tau = jnp.where(t == t_line, tau, jnp.clip((sw + t * se) * s_inv_sq, 0.0, 1.0))
+        g = tuple(tau * s[i] - t * e[i] - w[i] for i in range(3))
+        state = offer(state, _dot(g, g), tau, g)
     # Each segment end onto a face: its foot on face g's plane is on the face iff
     # height_h <= height_g (n_h · n_g) for every other face h. Only the face whose plane is highest
     # over the end can win, so only it is tested (F comparisons, not F²): outside, a foot on face g
@@ -170,8 +166,8 @@ def contact(p0, p1, polyhedron, clip: bool = False):
             same = (n[0] == n_top[0]) & (n[1] == n_top[1]) & (n[2] == n_top[2])
             ok = same | (h <= top * _dot(n, n_top))
             on = ok if on is None else on & ok
-        state = offer(state, top * top, one, t_end, one, (top * n_top[0], top * n_top[1], top * n_top[2]), on)
-    b_num, b_den, bt_num, bt_den, gap = state
+        state = offer(state, top * top, t_end, (top * n_top[0], top * n_top[1], top * n_top[2]), on)
+    squared, tau, gap = state
     # The separating axes: each face normal, then each s × u, the segment on its + or - side.
     separation, axis = None, None
     for g, n in enumerate(normals):
@@ -199,7 +195,7 @@ def contact(p0, p1, polyhedron, clip: bool = False):
             better = (mm > 0) & (value > separation)
             separation = jnp.where(better, value, separation)
             axis = tuple(jnp.where(better, x, y) for x, y in zip(direction, axis))
-    out = Contact(b_num * safe_inverse(b_den), bt_num * safe_inverse(bt_den), gap, separation, axis)
+    out = Contact(squared, tau, gap, separation, axis)
     if not clip:
         return out
     enter, leave = zero, one
@@ -241,7 +237,7 @@ def turning_terms(p0: Array, p1: Array, polyhedron, tilt: Array) -> tuple[Array,
     distance = safe_sqrt(c.squared)
     reliable = separated & (distance > noise_floor(a, b, r))
     g = tuple(jnp.where(reliable, x, y) for x, y in zip(c.gap, c.axis))
-    length = jnp.where(reliable, safe_sqrt(_dot(c.gap, c.gap)), 1.0)  # the gap up to a positive scale
+    length = jnp.where(reliable, distance, 1.0)  # |h - k|: the gap's length (the axis is a unit)
     s = _sub(b, a)
     moment = _cross(s, g)
     # Touching by the axes but missed by the clip (rounding): the closest point is a common point.

@@ -1,8 +1,10 @@
 """Shared by the experiment scripts: run a jaxposture command and copy its figures into figures/;
-time a compile by stage and count its operations."""
+run a script's measurement in a fresh process; time a compile by stage and count its operations."""
 
+import json
 import re
 import shutil
+import subprocess
 import sys
 import time
 from pathlib import Path
@@ -21,6 +23,15 @@ def run_and_collect(argv: list[str], out: Path, figures: dict[str, str]) -> None
     for source, target in figures.items():
         shutil.copyfile(out / source, ROOT / "figures" / target)
         print(f"figures/{target}")
+
+
+def run_child(script: str, argv: list[str]) -> dict:
+    """Run ``python script argv…`` in a fresh process (JAX set up anew) and return the JSON object
+    its last line of stdout prints; its stderr passes through, so a child's error shows."""
+    script = Path(script).resolve()
+    command = [sys.executable, str(script), *argv]
+    out = subprocess.run(command, cwd=script.parent, stdout=subprocess.PIPE, text=True, check=True).stdout
+    return json.loads(out.strip().splitlines()[-1])
 
 
 # What XLA compiles, counted as arithmetic and logic instructions (data movement left out):

@@ -17,9 +17,9 @@ after a warm-up call.
 import argparse
 import json
 import os
-import subprocess
-import sys
 import time
+
+from _common import run_child
 
 VARIANTS = ("all", "one edge", "one face", "one vertex", "one direction")
 
@@ -80,16 +80,13 @@ def main() -> None:
     if options.child:
         print(json.dumps(child(options.family, options.scenes, options.steps, options.child)))
         return
-    here = os.path.dirname(os.path.abspath(__file__))
     cpus = len(os.sched_getaffinity(0))
     print(f"{options.family}, {options.scenes} scenes, {options.steps} steps, posture, float32, {cpus} CPUs")
     print(f"{'polyhedra':14s} {'V':>3s} {'E':>3s} {'F':>3s} {'D':>3s} {'compile s':>10s} {'µs/arm-step':>12s}")
     for _ in range(options.rounds):
         for variant in VARIANTS:
-            command = [sys.executable, __file__, "--family", options.family, "--scenes", str(options.scenes)]
-            command += ["--steps", str(options.steps), "--child", variant]
-            out = subprocess.run(command, cwd=here, stdout=subprocess.PIPE, text=True, check=True).stdout
-            r = json.loads(out.strip().splitlines()[-1])
+            argv = ["--family", options.family, "--scenes", str(options.scenes), "--steps", str(options.steps)]
+            r = run_child(__file__, [*argv, "--child", variant])
             print(
                 f"{variant:14s} {r['vertices']:3d} {r['edges']:3d} {r['normals']:3d} {r['directions']:3d}"
                 f" {r['compile_s']:10.1f} {r['us_per_arm_step']:12.1f}",

@@ -15,11 +15,9 @@ docs/performance.md#the-on-line-step reads it.
 import argparse
 import json
 import os
-import subprocess
-import sys
 import time
 
-from _common import ROOT
+from _common import ROOT, run_child
 
 SCENES = ("fig5_static", "spatial_static")
 
@@ -77,16 +75,13 @@ def main() -> None:
             os.sched_setaffinity(0, {min(os.sched_getaffinity(0))})
         print(json.dumps(child(scene_name, options.calls)))
         return
-    here = os.path.dirname(os.path.abspath(__file__))
     cpus, inner = len(os.sched_getaffinity(0)), max(options.calls // 20, 20)
     print(f"{cpus} CPUs; µs, medians of {options.calls} calls (in-program: per step of 100, {inner} calls)")
     print(f"{'scene':16s} {'cores':6s} {'step':>8s} {'p90':>8s} {'dispatch':>9s} {'in-program':>11s}")
     for _ in range(options.rounds):
         for scene_name in SCENES:
             for cores in ("all", "one"):
-                command = [sys.executable, __file__, "--calls", str(options.calls), "--child", scene_name, cores]
-                out = subprocess.run(command, cwd=here, stdout=subprocess.PIPE, text=True, check=True).stdout
-                r = json.loads(out.strip().splitlines()[-1])
+                r = run_child(__file__, ["--calls", str(options.calls), "--child", scene_name, cores])
                 print(
                     f"{scene_name:16s} {cores:6s} {r['step']:8.0f} {r['step_p90']:8.0f} {r['dispatch']:9.0f}"
                     f" {r['in_program']:11.1f}",

@@ -7,6 +7,7 @@ Prints, float32, this machine:
   unrolled kernel (jaxposture.spatial.contact) against the array form it replaced
   (geometry._signed_distance_arrays, geometry.escape_terms), over a batch of arms of spatial_static
   (the per-polyhedron rows made per pair here, as the clearance does; the posture loop makes them once);
+* the unrolled kernel's size: jaxpr operations of contact.contact for a box, per edge and per vertex;
 * batched rollout throughput of spatial_static and of the planar Fig. 5 scene at the same batch,
   timed alternately (best of each round), and their ratio;
 * compile time (process CPU and wall seconds) and median latency of one jitted 3-D posture_step.
@@ -87,6 +88,22 @@ for name, fn in (
     ("escape angles, unrolled", escape(True)),
 ):
     print(f"{name:34s} {per_pair_ns(fn):14.1f}", flush=True)
+
+
+def kernel_operations(vertices, edges):
+    """jaxpr operations of one contact.contact on rows of these sizes (6 faces, 3 directions: a box's)."""
+    ones = lambda *shape: jnp.ones(shape, jnp.float32)  # noqa: E731
+    rows = contact.Rows(
+        vertices=ones(vertices, 3), starts=ones(edges, 3), edges=ones(edges, 3), edge_inv_sq=ones(edges),
+        normals=ones(6, 3), offsets=ones(6), directions=ones(3, 3), scale=ones(),
+    )  # fmt: skip
+    end = lambda x: (jnp.float32(x),) * 3  # noqa: E731
+    return len(jax.make_jaxpr(lambda r: contact.contact(end(0.0), end(1.0), r))(rows).jaxpr.eqns)
+
+
+box = kernel_operations(8, 12)
+per_edge, per_vertex = (kernel_operations(8, 24) - box) / 12, (kernel_operations(16, 12) - box) / 8
+print(f"kernel's jaxpr operations: {box} for a box, {per_edge:.0f} per edge, {per_vertex:.0f} per vertex")
 
 programs = {}
 for name, scenario in (("spatial_static", spatial), ("fig5_static", planar)):

@@ -7,8 +7,8 @@ only to the face whose plane is highest over it. It is written as the planar ker
 (:func:`jaxposture.planar.geometry._contact`): every loop over the features is unrolled in Python
 and every quantity is a scalar per feature, so under ``jax.vmap`` XLA fuses the pair into a few
 elementwise kernels over the batch, with no reduction over a tiny axis and no gather. For the
-clearance, the array form in ``geometry`` took 575–596 ns of CPU per pair on a 2-core CPU (argmin,
-then a gather, per pair) and this 62–116 (``python experiments/profile3d.py``).
+clearance, ``python experiments/profile3d.py`` read 854–1,265 ns of CPU per pair for the array
+form in ``geometry`` (argmin, then a gather, per pair) and 68–70 for this, on a 2-core CPU.
 
 Only running values are carried through the candidates: the best squared gap, the winner's
 segment parameter and its gap h - k. Every candidate is a pair of actual points, so nothing is

@@ -97,8 +97,9 @@ def kernel_operations(vertices, edges):
         vertices=ones(vertices, 3), starts=ones(edges, 3), edges=ones(edges, 3), edge_inv_sq=ones(edges),
         normals=ones(6, 3), offsets=ones(6), directions=ones(3, 3), scale=ones(),
     )  # fmt: skip
-    end = lambda x: (jnp.float32(x),) * 3  # noqa: E731
-    return len(jax.make_jaxpr(lambda r: contact.contact(end(0.0), end(1.0), r))(rows).jaxpr.eqns)
+    ends = jnp.zeros(6, jnp.float32)  # traced, so that the segment's own arithmetic is counted too
+    kernel = lambda x, r: contact.contact((x[0], x[1], x[2]), (x[3], x[4], x[5]), r)  # noqa: E731
+    return len(jax.make_jaxpr(kernel)(ends, rows).jaxpr.eqns)
 
 
 box = kernel_operations(8, 12)

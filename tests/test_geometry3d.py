@@ -256,6 +256,8 @@ def test_hull_of_random_points_is_the_convex_hull():
         assert np.all(np.sum(np.abs(height) <= 1e-12, axis=0) >= 3)  # each plane holds a face
         np.testing.assert_allclose(np.linalg.norm(poly.normals, axis=1), 1, atol=1e-15)
         assert len(poly.vertices) - len(poly.edges) + len(poly.normals) == 2  # Euler
+        # Every corner is an edge's end: the kernel (spatial/contact.py) offers no vertex alone.
+        assert {tuple(x) for x in poly.edges.reshape(-1, 3)} == {tuple(x) for x in poly.vertices}
         assert len(poly.normals) == len(triangles)  # general position: all faces are triangles
 
 
@@ -700,6 +702,48 @@ def test_the_posture_kernel_finds_an_end_over_each_face_and_off_every_vertex(dty
     np.testing.assert_allclose(separation[np.array(face)], 0.3, atol=tol)  # off a vertex, the axes give less
     assert np.all(tau == 0) and 0 < sum(face) < len(face)
     np.testing.assert_allclose(gap / np.linalg.norm(gap, axis=1, keepdims=True), direction, atol=10 * tol)
+
+
+@pytest.mark.parametrize("dtype", [np.float32, np.float64])
+def test_the_posture_kernel_near_parallel_to_an_edge(dtype):
+    """Segments over each edge of random hulls, in the plane 0.1 out along the bisector of its two
+    faces' normals (a supporting plane), turned in that plane by 0 to 0.1 rad from the edge and
+    crossing it at its middle: the distance is 0.1 and, once turned, the closest point on the
+    segment its middle. The kernel takes each edge's pair from the lines' common perpendicular,
+    whose foot rounding spoils near parallel (the edge point follows it, so the distance holds)."""
+    from jaxposture.spatial import contact
+
+    rng = np.random.default_rng(12)
+    turns = np.array([0.0, 1e-5, 1e-4, 1e-3, 1e-2, 1e-1])
+    hulls, starts, ends, turn = [], [], [], []
+    for _ in range(16):
+        h = g.prepare_polyhedron(random_points(rng))
+        offsets = np.sum(h.normals * h.face_points, axis=1)
+        for a, b in h.edges:
+            on = (np.abs(h.normals @ a - offsets) < 1e-9) & (np.abs(h.normals @ b - offsets) < 1e-9)
+            assert on.sum() == 2
+            bisector = h.normals[on].sum(axis=0)
+            bisector /= np.linalg.norm(bisector)
+            along = (b - a) / np.linalg.norm(b - a)
+            across = np.cross(bisector, along)
+            for angle in turns:
+                r = np.cos(angle) * along + np.sin(angle) * across
+                middle, half = 0.5 * (a + b) + 0.1 * bisector, 0.25 * np.linalg.norm(b - a) * r
+                hulls.append(h), starts.append(middle - half), ends.append(middle + half), turn.append(angle)
+    batch = as_dtype(g.pad_polyhedra(hulls, **PAD), dtype)
+
+    def closest(a, b, polyhedron):
+        c = contact.contact(tuple(a), tuple(b), polyhedron)
+        return c.squared, c.tau, c.separation
+
+    squared, tau, separation = map(
+        np.asarray, jax.jit(jax.vmap(closest))(jnp.asarray(starts, dtype), jnp.asarray(ends, dtype), batch)
+    )
+    tol = 4 * np.finfo(dtype).eps * np.max(np.abs(np.array(starts)))  # 2e-6 in float32
+    np.testing.assert_allclose(np.sqrt(squared.astype(np.float64)), 0.1, atol=tol)
+    assert np.all(separation > 0)
+    turned = np.array(turn) >= 1e-2  # the middle, unique once turned; nearer parallel, rounding rules
+    np.testing.assert_allclose(tau[turned], 0.5, atol=1e4 * tol)
 
 
 def test_the_posture_kernel_under_differentiation_has_its_values(cases):

@@ -49,7 +49,7 @@ class Rows(NamedTuple):
     """What one polyhedron alone gives the kernel, made once per control step (:func:`rows`), not
     per pair: inside the backward pass's loop over links it would be recomputed for every link."""
 
-    vertices: Array  # (V, 3)
+    vertices: Array  # (V, 3), each an edge's end (so offered by the edges; the axes use them)
     starts: Array  # (E, 3) edge start points
     edges: Array  # (E, 3) edge vectors
     edge_inv_sq: Array  # (E,) 1 / |e|²
@@ -128,14 +128,12 @@ def contact(p0, p1, polyhedron, clip: bool = False):
         pick = lambda x, y: jnp.where(better, x, y)  # noqa: E731
         return (pick(squared, b_squared), pick(t, b_t), tuple(map(pick, g, b_g)))
 
-    # Each edge against the segment, as one segment-segment closest pair (Ericson, Real-Time
-    # Collision Detection, 5.1.9): the lines' common perpendicular, its foot tau clamped to the
-    # segment, the edge's point t closest to it clamped to the edge and, when t was clamped, tau
-    # again for that point. It covers each segment end onto the edge and each vertex (an edge's
-    # end) onto the segment, so vertices need no candidates of their own. The foot is found in the
-    # plane normal to e, u = s - (s.e / |e|^2) e, not from |s|^2 |e|^2 - (s.e)^2, which cancels
-    # near parallel; there a rounded foot is still a point of the segment, whose edge point
-    # follows it, so the pair's distance is off by rounding only.
+    # Each edge as one segment-segment closest pair (Ericson, Real-Time Collision Detection,
+    # 5.1.9): the lines' common perpendicular, its foot tau clamped to the segment, the edge's point
+    # t closest to it clamped to the edge and, when t was clamped, tau again for that point. The
+    # foot is found in the plane normal to e, u = s - (s.e / |e|^2) e: u's relative rounding is
+    # eps / sin(angle), that of |s|^2 |e|^2 - (s.e)^2 eps / sin^2. Near parallel a rounded foot is
+    # still a point of the segment, whose edge point follows it, so the distance is off by rounding.
     for j, (a, e) in enumerate(zip(starts, edges)):
         e_inv_sq = r.edge_inv_sq[..., j]
         w = _sub(a, p0)

@@ -9,8 +9,9 @@ then runs it with every polyhedron cut to the first of one kind of feature: its 
 its cost follows the padded counts, not the values; the cut scenes' trajectories mean nothing.
 The cuts do not isolate one kind of candidate each: one face also shortens the clip; one vertex
 shortens only each edge direction's separating axis (a dot with every vertex), since each edge is
-one segment pair (spatial/contact.py) and the vertices have no candidates of their own. Each variant runs in a fresh process
-with JAX's compilation cache off, so each compiles cold, the variants alternated over the rounds.
+one segment pair (spatial/contact.py) and the vertices have no candidates of their own. Each
+variant runs in a fresh process with JAX's compilation cache off, so each compiles cold, the
+variants alternated over the rounds.
 Prints the wall seconds of one lower and compile, and µs per arm-step: the best of three runs
 after a warm-up call.
 """
